@@ -1,0 +1,95 @@
+"""The controller protocol shared by heuristics and learned policies.
+
+A controller acts for the whole team but decides for each UAV only from that UAV's own knowledge
+(``uav_marl.env.TeamKnowledge``: its own cell, its fused maps, the step, its action mask, its
+communication links), never from the simulator's ground truth. Its call is SB3's
+``predict(observation, state=None, episode_start=None, deterministic=False) -> (action, state)``
+with the team's knowledge as the observation and one action per UAV as the answer, so the
+evaluation harness runs heuristics and trained models the same way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, ClassVar
+
+import numpy as np
+
+from uav_marl.config import ScenarioConfig
+from uav_marl.env import TeamKnowledge
+from uav_marl.world import MOVES
+
+#: Unit direction of each action (stay = 0 vector).
+DIRECTIONS = MOVES / np.maximum(np.linalg.norm(MOVES, axis=1, keepdims=True), 1e-12)
+
+
+def check_params(cls: type, values: dict[str, Any] | None, owner: str):
+    """An instance of the params dataclass ``cls`` from ``values``; unknown keys are named."""
+    values = dict(values or {})
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {unknown} for {owner}; allowed: {', '.join(names) or 'none'}")
+    return cls(**values)
+
+
+@dataclasses.dataclass(frozen=True)
+class NoParams:
+    pass
+
+
+class Controller:
+    """Base class: subclasses set ``name``, ``Params`` and implement ``act``."""
+
+    name: ClassVar[str] = "controller"
+    Params: ClassVar[type] = NoParams
+
+    def __init__(self, params: dict[str, Any] | Any | None = None):
+        if params is None or isinstance(params, dict):
+            self.params = check_params(self.Params, params, self.name)
+        else:
+            self.params = params
+        self.rng = np.random.default_rng(0)
+        self.config: ScenarioConfig | None = None
+
+    def reset(self, config: ScenarioConfig, seed: int | np.random.SeedSequence | None = None) -> None:
+        """Start an episode of ``config``; ``seed`` seeds the controller's own generator."""
+        self.config = config
+        self.rng = np.random.default_rng(seed)
+
+    def predict(
+        self,
+        observation: TeamKnowledge,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]:
+        if self.config is None or observation.config != self.config:
+            self.reset(observation.config)
+        actions = np.asarray(self.act(observation, deterministic), dtype=np.int64)
+        # Never an unavailable action: fall back to stay (always available).
+        ok = observation.action_masks[np.arange(len(actions)), actions].astype(bool)
+        return np.where(ok, actions, 0), state
+
+    def act(self, knowledge: TeamKnowledge, deterministic: bool) -> np.ndarray:
+        raise NotImplementedError
+
+
+def best_available_direction(force: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    """Per UAV, the available action whose unit direction best aligns with ``force`` ``(n, 2)``.
+
+    Stay scores 0; ties go to the lower index (``np.argmax``).
+    """
+    scores = force @ DIRECTIONS.T  # (n, 9)
+    scores = np.where(masks.astype(bool), scores, -np.inf)
+    return np.argmax(scores, axis=1)
+
+
+class RandomController(Controller):
+    """Uniform over the available actions."""
+
+    name = "random"
+
+    def act(self, knowledge: TeamKnowledge, deterministic: bool) -> np.ndarray:
+        masks = knowledge.action_masks
+        return np.argmax(self.rng.random(masks.shape) * masks, axis=1)

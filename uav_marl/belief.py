@@ -1,0 +1,124 @@
+"""Information update and fusion (paper Section 4), as pure functions over all UAVs at once.
+
+Every map is an array ``(n_uavs, width, height)`` indexed ``[uav, x, y]``; ``adjacency`` is a bool
+``(n_uavs, n_uavs)`` array, ``adjacency[i, j]`` true iff ``j`` is in ``N_i,t`` (true diagonal).
+
+No Python loop over UAVs, pairs or cells. Weighted sums over neighbours (15)-(16) are one dense
+``(n, n) @ (n, cells)`` product each (BLAS; memory-bound at these sizes, measured in
+``benchmarks/bench_env.py``); the maximum over neighbours (20) gathers a padded neighbour table,
+cost ``n_uavs x max_degree x cells``; (22) is written through the two-hop neighbourhood.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+#: Bound on log-odds magnitudes (SPEC.md decision: ``P_D = 1`` or ``P_F = 0`` would be infinite).
+Q_MAX = 20.0
+
+
+def _check_adjacency(adjacency: np.ndarray) -> np.ndarray:
+    adjacency = np.asarray(adjacency, dtype=bool)
+    n = adjacency.shape[0]
+    if adjacency.ndim != 2 or adjacency.shape != (n, n) or not adjacency.diagonal().all():
+        raise ValueError("adjacency must be a square bool array with a true diagonal")
+    return adjacency
+
+
+def neighbour_table(adjacency: np.ndarray) -> np.ndarray:
+    """``(n_uavs, max_degree)`` indices of each UAV's neighbours, padded with the UAV itself.
+
+    Padding with ``i`` leaves a maximum over ``N_i`` unchanged, so ``maps[table].max(axis=1)`` is
+    the neighbour max at cost ``n_uavs x max_degree x cells``.
+    """
+    adjacency = _check_adjacency(adjacency)
+    n = adjacency.shape[0]
+    index = np.arange(n)
+    key = np.where(adjacency, index, n + index)  # neighbours first, in index order
+    key.sort(axis=1)
+    key = key[:, : int(adjacency.sum(axis=1).max())]
+    return np.where(key < n, key, index[:, None])
+
+
+@functools.lru_cache(maxsize=64)
+def _increment_values(p_detect: float, p_false_alarm: float) -> tuple[float, float]:
+    with np.errstate(divide="ignore"):
+        hit = float(np.clip(np.log(p_false_alarm) - np.log(p_detect), -Q_MAX, Q_MAX))
+        miss = float(np.clip(np.log1p(-p_false_alarm) - np.log1p(-p_detect), -Q_MAX, Q_MAX))
+    return hit, miss
+
+
+def log_odds_increment(
+    detections: np.ndarray, sensed: np.ndarray, p_detect: float, p_false_alarm: float
+) -> np.ndarray:
+    """Eq. (14): ``Delta_i,t``, each UAV's own log-odds increment.
+
+    ``ln(P_F/P_D)`` where a sensed cell reported a detection, ``ln((1-P_F)/(1-P_D))`` where it
+    reported none, 0 outside the sensing area. Clipped to ``+-Q_MAX`` so that ``P_D = 1`` or
+    ``P_F = 0`` stay finite.
+    """
+    hit, miss = _increment_values(float(p_detect), float(p_false_alarm))
+    sensed = np.asarray(sensed, dtype=bool)
+    detected = sensed & np.asarray(detections, dtype=bool)
+    # 0 = not sensed, 1 = sensed without detection, 2 = sensed with detection.
+    code = sensed.view(np.uint8) + detected.view(np.uint8)
+    return np.array([0.0, miss, hit])[code]
+
+
+def fusion_weights(adjacency: np.ndarray) -> np.ndarray:
+    """Eq. (17): ``w_ij = 1 - (d_i - 1)/N_U`` on the diagonal, ``1/N_U`` for other neighbours."""
+    adjacency = _check_adjacency(adjacency)
+    n = adjacency.shape[0]
+    weights = adjacency / float(n)
+    degree = adjacency.sum(axis=1)
+    weights[np.arange(n), np.arange(n)] = 1.0 - (degree - 1) / float(n)
+    return weights
+
+
+def fuse_log_odds(
+    log_odds: np.ndarray, increments: np.ndarray, adjacency: np.ndarray, decay: float
+) -> np.ndarray:
+    """Eqs. (15)-(16): ``R_i = eta Q_i + sum_{j in N_i} Delta_j``; ``Q_i = sum_j w_ij R_j``.
+
+    Not clipped (the environment clips the fused map to ``+-Q_MAX``).
+    """
+    adjacency = _check_adjacency(adjacency)
+    n = adjacency.shape[0]
+    flat_q = np.asarray(log_odds, dtype=np.float64).reshape(n, -1)
+    flat_increments = np.asarray(increments, dtype=np.float64).reshape(n, -1)
+    pre_fusion = decay * flat_q + adjacency.astype(np.float64) @ flat_increments
+    return (fusion_weights(adjacency) @ pre_fusion).reshape(np.shape(log_odds))
+
+
+def fuse_search_status(
+    search_status: np.ndarray, sensed: np.ndarray, adjacency: np.ndarray, t: int
+) -> np.ndarray:
+    """Eqs. (19)-(20): ``E_i = t`` on ``S_i,t``, then element-wise max over ``N_i,t``."""
+    own = np.where(sensed, np.asarray(t, dtype=search_status.dtype), search_status)
+    return own[neighbour_table(adjacency)].max(axis=1)
+
+
+def fuse_uav_locations(
+    uav_positions: np.ndarray, adjacency: np.ndarray, shape: tuple[int, int]
+) -> np.ndarray:
+    """Eqs. (21)-(22): ``L_i(x,y) = 1`` iff a UAV of ``N_i`` is at ``(x,y)``, then max over ``N_i``.
+
+    The max over neighbours of neighbour sets is the two-hop neighbourhood: ``L_i`` marks every UAV
+    ``k`` with ``(A @ A)[i, k] > 0``. Returns float32 ``(n_uavs, *shape)``.
+    """
+    adjacency = _check_adjacency(adjacency)
+    n = adjacency.shape[0]
+    a = adjacency.astype(np.int32)
+    two_hop = (a @ a) > 0
+    i_idx, k_idx = np.nonzero(two_hop)
+    locations = np.zeros((n, *shape), dtype=np.float32)
+    positions = np.asarray(uav_positions)
+    locations[i_idx, positions[k_idx, 0], positions[k_idx, 1]] = 1.0
+    return locations
+
+
+def probability_from_log_odds(log_odds: np.ndarray) -> np.ndarray:
+    """``P = 1 / (1 + exp(Q))`` (the paper's ``Q = ln(1/P - 1)``)."""
+    return 1.0 / (1.0 + np.exp(log_odds))

@@ -1,0 +1,148 @@
+"""Scenario configuration: one frozen dataclass, validated once.
+
+Defaults are the paper's Table 2 and Section 6 (see ``shared/SPEC.md``). Every field is checked in
+``__post_init__``; an impossible value raises a ``ValueError`` naming the field and the allowed
+range, an unknown keyword raises a ``TypeError`` naming it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+TARGET_MOTIONS = ("random_walk", "random_waypoint")
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """One search-and-track scenario.
+
+    Attributes:
+        width: grid size along x, ``L_x`` (cells).
+        height: grid size along y, ``L_y`` (cells).
+        n_uavs: number of UAVs, ``N_U``.
+        n_targets: number of moving targets, ``N_V``.
+        max_steps: episode length ``T`` (steps); the episode is truncated after it.
+        p_detect: ``P_D = P(Z=1 | target in cell)``.
+        p_false_alarm: ``P_F = P(Z=1 | no target)``; must be below ``p_detect``.
+        sensing_radius: ``R_s``, radius of the sensing disc (cells, Euclidean).
+        comm_radius: ``R_c``; UAVs at most this far apart fuse maps. 0 = no communication.
+        obs_size: ``L_o``, odd side of the local observation window.
+        decay: ``eta``, information decaying factor of eq. (15), in [0, 1].
+        w_track: ``omega_1``, weight of the tracking reward (35).
+        w_explore: ``omega_2``, weight of the exploration reward (36).
+        w_overlap: ``omega_3``, weight of the overlap penalty (38).
+        target_speed: ``v_max``, cells per step (0 = static targets).
+        target_motion: ``"random_walk"`` (default) or ``"random_waypoint"``.
+    """
+
+    width: int = 20
+    height: int = 20
+    n_uavs: int = 5
+    n_targets: int = 7
+    max_steps: int = 200
+    p_detect: float = 0.9
+    p_false_alarm: float = 0.1
+    sensing_radius: float = 3.0
+    comm_radius: float = 6.0
+    obs_size: int = 7
+    decay: float = 0.1
+    w_track: float = 2.0
+    w_explore: float = 1.0
+    w_overlap: float = 0.5
+    target_speed: float = 0.5
+    target_motion: str = "random_walk"
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height", "n_uavs", "n_targets", "max_steps", "obs_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"ScenarioConfig.{name} must be a positive integer, got {value!r}")
+        if self.obs_size % 2 == 0:
+            raise ValueError(
+                f"ScenarioConfig.obs_size must be a positive odd integer, got {self.obs_size!r}"
+            )
+        for name in ("p_detect", "p_false_alarm", "decay"):
+            value = getattr(self, name)
+            if not _is_real(value) or not 0.0 <= value <= 1.0:
+                raise ValueError(f"ScenarioConfig.{name} must be in [0, 1], got {value!r}")
+        if self.p_detect <= self.p_false_alarm:
+            raise ValueError(
+                "ScenarioConfig.p_detect must be greater than p_false_alarm, got "
+                f"p_detect={self.p_detect!r} <= p_false_alarm={self.p_false_alarm!r}"
+            )
+        if not _is_real(self.sensing_radius) or self.sensing_radius <= 0:
+            raise ValueError(
+                f"ScenarioConfig.sensing_radius must be > 0, got {self.sensing_radius!r}"
+            )
+        if not _is_real(self.comm_radius) or self.comm_radius < 0:
+            raise ValueError(f"ScenarioConfig.comm_radius must be >= 0, got {self.comm_radius!r}")
+        for name in ("w_track", "w_explore", "w_overlap"):
+            if not _is_real(getattr(self, name)):
+                raise ValueError(
+                    f"ScenarioConfig.{name} must be a real number, got {getattr(self, name)!r}"
+                )
+        if not _is_real(self.target_speed) or self.target_speed < 0:
+            raise ValueError(f"ScenarioConfig.target_speed must be >= 0, got {self.target_speed!r}")
+        if self.target_motion not in TARGET_MOTIONS:
+            raise ValueError(
+                f"ScenarioConfig.target_motion must be one of {TARGET_MOTIONS}, "
+                f"got {self.target_motion!r}"
+            )
+
+    @property
+    def n_cells(self) -> int:
+        return self.width * self.height
+
+    def replace(self, **overrides: Any) -> "ScenarioConfig":
+        """A copy with some fields changed (validated; unknown names rejected)."""
+        check_field_names(overrides)
+        return dataclasses.replace(self, **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value
+
+
+FIELD_NAMES = tuple(f.name for f in fields(ScenarioConfig))
+
+
+def check_field_names(overrides: Mapping[str, Any]) -> None:
+    unknown = sorted(set(overrides) - set(FIELD_NAMES))
+    if unknown:
+        raise TypeError(
+            f"unknown ScenarioConfig field(s) {unknown}; allowed: {', '.join(FIELD_NAMES)}"
+        )
+
+
+def make_config(config: ScenarioConfig | str | None = None, **overrides: Any) -> ScenarioConfig:
+    """A config from a ``ScenarioConfig``, a name in ``SCENARIOS`` or the defaults, plus overrides."""
+    if config is None:
+        config = ScenarioConfig()
+    elif isinstance(config, str):
+        config = get_scenario(config)
+    elif not isinstance(config, ScenarioConfig):
+        raise TypeError(f"config must be a ScenarioConfig or a scenario name, got {config!r}")
+    return config.replace(**overrides) if overrides else config
+
+
+#: The paper's scenarios (Section 6.2 for ``train``, Section 6.4 for the three scales). The UAV
+#: count of the evaluation scales is chosen separately (4, 6, 8, 10 in the paper); 5 is the default.
+SCENARIOS: dict[str, ScenarioConfig] = {
+    "train": ScenarioConfig(width=20, height=20, n_uavs=5, n_targets=7),
+    "20x20": ScenarioConfig(width=20, height=20, n_uavs=5, n_targets=10),
+    "30x30": ScenarioConfig(width=30, height=30, n_uavs=5, n_targets=15),
+    "40x40": ScenarioConfig(width=40, height=40, n_uavs=5, n_targets=20),
+}
+
+
+def get_scenario(name: str, n_uavs: int | None = None) -> ScenarioConfig:
+    """The scenario called ``name``, optionally with another UAV count."""
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
+    config = SCENARIOS[name]
+    return config if n_uavs is None else config.replace(n_uavs=n_uavs)

@@ -1,0 +1,244 @@
+"""PettingZoo layer over ``uav_marl.world.World``.
+
+``parallel_env`` is the native form; ``env`` is the AEC form through PettingZoo's conversion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from uav_marl.belief import probability_from_log_odds
+from uav_marl.config import ScenarioConfig, make_config
+from uav_marl.world import N_ACTIONS, World
+
+RENDER_MODES = ("human", "rgb_array")
+
+
+@dataclass(frozen=True)
+class TeamKnowledge:
+    """Every UAV's own knowledge at one step, stacked over UAVs (index ``i`` = ``uav_i``).
+
+    Attributes:
+        config: the scenario (known a priori: grid size, radii, sensor model, UAV count).
+        t: steps taken.
+        observations: ``(n, 3, L_o, L_o)`` local windows (the learned policies' input).
+        action_masks: ``(n, 9)`` int8, 1 = the move stays on the grid.
+        own_cells: ``(n, 2)`` each UAV's own cell ``(x, y)``.
+        neighbours: ``(n, n)`` bool, ``N_i,t`` (the UAVs ``i`` exchanged maps with this step).
+        probability: ``(n, W, H)`` fused target-probability maps ``P_i``.
+        search_status: ``(n, W, H)`` fused search-status maps ``E_i`` (step last sensed, 0 = never).
+        uav_locations: ``(n, W, H)`` fused UAV-location maps ``L_i``.
+    """
+
+    config: ScenarioConfig
+    t: int
+    observations: np.ndarray
+    action_masks: np.ndarray
+    own_cells: np.ndarray
+    neighbours: np.ndarray
+    probability: np.ndarray
+    search_status: np.ndarray
+    uav_locations: np.ndarray
+
+    @property
+    def n_uavs(self) -> int:
+        return self.config.n_uavs
+
+
+class UavSearchTrackEnv(ParallelEnv):
+    """Multi-UAV cooperative search and tracking of moving targets (Su & Qian 2023).
+
+    Agents ``uav_0 .. uav_{N-1}``. Each observes a ``(3, obs_size, obs_size)`` window of its own
+    cognitive maps (target probability, search status / t, UAV locations), indexed
+    ``[channel, x, y]`` with itself at the centre; acts with ``Discrete(9)`` (0 = stay, then N, NE,
+    E, SE, S, SW, W, NW with N = +y). ``infos[agent]["action_mask"]`` marks the on-grid moves.
+    Episodes never terminate; all agents are truncated after ``max_steps``.
+    """
+
+    metadata = {"name": "uav_search_track_v0", "render_modes": list(RENDER_MODES), "render_fps": 5}
+
+    def __init__(
+        self,
+        config: ScenarioConfig | str | None = None,
+        render_mode: str | None = None,
+        render_agent: str | None = None,
+        **overrides: Any,
+    ):
+        self.config = make_config(config, **overrides)
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        c = self.config
+        self.possible_agents = [f"uav_{i}" for i in range(c.n_uavs)]
+        self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
+        if render_agent is not None and render_agent not in self.agent_name_mapping:
+            raise ValueError(f"render_agent must be one of {self.possible_agents} or None")
+        self.render_agent = render_agent
+        obs_space = spaces.Box(0.0, 1.0, (3, c.obs_size, c.obs_size), dtype=np.float32)
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
+        self.state_space = spaces.Box(0.0, 1.0, (3, c.width, c.height), dtype=np.float32)
+        self.agent_state_space = spaces.Box(0.0, 1.0, (4, c.width, c.height), dtype=np.float32)
+        self.world = World(c)
+        self._seed_rng: np.random.Generator | None = None
+        self.agents: list[str] = []
+        self._renderer = None
+
+    # ------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self.action_spaces[agent]
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._seed_rng = np.random.default_rng(seed)
+        elif self._seed_rng is None:
+            self._seed_rng = np.random.default_rng()
+        # Each reset draws its episode's entropy from the seeded stream: reset(seed=s) fixes the
+        # episode and every later reset() without a seed.
+        entropy = int(self._seed_rng.integers(0, 2**63 - 1))
+        self.world.reset(np.random.SeedSequence(entropy))
+        self.agents = self.possible_agents[:]
+        return self._observations(), self._infos()
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        act = np.zeros(self.config.n_uavs, dtype=np.int64)  # agents without an action stay
+        for agent, action in actions.items():
+            if agent not in self.agent_name_mapping:
+                raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+            value = int(action)
+            if value != action or not 0 <= value < N_ACTIONS:
+                raise ValueError(f"action of {agent} must be an integer in 0..8, got {action!r}")
+            act[self.agent_name_mapping[agent]] = value
+        self.world.step(act)
+        observations = self._observations()
+        rewards = dict(zip(self.agents, self.world.rewards.tolist()))
+        terminations = dict.fromkeys(self.agents, False)
+        done = self.world.t >= self.config.max_steps
+        truncations = dict.fromkeys(self.agents, done)
+        infos = self._infos()
+        if done:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        obs = self.world.observations()
+        return {a: obs[i] for i, a in enumerate(self.possible_agents)}
+
+    def _infos(self) -> dict[str, dict]:
+        masks = self.world.masks
+        return {a: {"action_mask": masks[i].copy()} for i, a in enumerate(self.possible_agents)}
+
+    def state(self) -> np.ndarray:
+        """Global state ``(3, W, H)``: true targets, ``F / max(t, 1)``, all UAV cells."""
+        return self.world.global_state()
+
+    def agent_state(self, agent: str) -> np.ndarray:
+        """Agent-specific global state ``(4, W, H)``: ``state()`` plus a one-hot of the own cell."""
+        state = np.zeros(self.agent_state_space.shape, dtype=np.float32)
+        state[:3] = self.world.global_state()
+        x, y = self.world.uav_positions[self.agent_name_mapping[agent]]
+        state[3, x, y] = 1.0
+        return state
+
+    def agent_states(self) -> np.ndarray:
+        """All agents' states at once, ``(n_uavs, 4, W, H)``."""
+        return self.world.agent_states()
+
+    # ------------------------------------------------------------------ ground truth (read-only)
+    @property
+    def uav_positions(self) -> np.ndarray:
+        view = self.world.uav_positions.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def target_cells(self) -> np.ndarray:
+        view = self.world.target_cells
+        view.flags.writeable = False
+        return view
+
+    @property
+    def t(self) -> int:
+        return self.world.t
+
+    def metrics(self) -> dict[str, Any]:
+        """Observation rate, exploration rate, per-target rates and their std, over the steps taken."""
+        rates = self.world.target_observation_rates()
+        return {
+            "observation_rate": float(rates.mean()),
+            "exploration_rate": self.world.exploration_rate(),
+            "target_observation_rates": rates.copy(),
+            "observation_rate_std": float(rates.std()),
+        }
+
+    def cognitive_maps(self, agent: str) -> dict[str, np.ndarray]:
+        """The UAV's own full-grid maps (copies): ``probability`` P_i, ``search_status`` E_i (the
+        last step each cell was known to be sensed, 0 = never), ``uav_locations`` L_i."""
+        i = self.agent_name_mapping[agent]
+        return {
+            "probability": probability_from_log_odds(self.world.log_odds[i]),
+            "search_status": self.world.search_status[i].copy(),
+            "uav_locations": self.world.uav_locations[i].copy(),
+        }
+
+    def knowledge(self) -> "TeamKnowledge":
+        """What each UAV knows now, stacked over UAVs (row ``i`` is UAV ``i``'s own knowledge).
+
+        This is the observation that decentralised controllers decide from: no target truth.
+        """
+        w = self.world
+        return TeamKnowledge(
+            config=self.config,
+            t=w.t,
+            observations=w.observations(),
+            action_masks=w.masks.copy(),
+            own_cells=w.uav_positions.copy(),
+            neighbours=w.adjacency.copy(),
+            probability=w.probability(),
+            search_status=w.search_status.copy(),
+            uav_locations=w.uav_locations.copy(),
+        )
+
+    # ------------------------------------------------------------------ rendering
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from uav_marl.render import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self)
+        frame = self._renderer.draw()
+        if self.render_mode == "rgb_array":
+            return frame
+        self._renderer.show()
+        return None
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def parallel_env(config: ScenarioConfig | str | None = None, render_mode: str | None = None, **overrides):
+    """The PettingZoo ``ParallelEnv``; ``config`` a ``ScenarioConfig`` or a ``SCENARIOS`` name,
+    ``overrides`` any ``ScenarioConfig`` field (or ``render_agent``)."""
+    return UavSearchTrackEnv(config, render_mode=render_mode, **overrides)
+
+
+def env(config: ScenarioConfig | str | None = None, render_mode: str | None = None, **overrides):
+    """The AEC form of ``parallel_env`` (PettingZoo's ``parallel_to_aec``)."""
+    return parallel_to_aec(parallel_env(config, render_mode=render_mode, **overrides))

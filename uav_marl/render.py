@@ -1,0 +1,122 @@
+"""Frames like the paper's Fig. 5: target-probability and search-status heatmaps, UAVs and targets.
+
+The team view (``render_agent=None``) shows, per cell, ``P`` of the UAV whose information there
+is the most recent, and the max over UAVs of ``E / t``; with ``render_agent="uav_k"`` the maps are that UAV's own. UAVs are white triangles with
+their sensing discs, targets red crosses; the title carries the step and the metrics so far.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+
+class Renderer:
+    def __init__(self, env):
+        from matplotlib.figure import Figure
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        self.env = env
+        c = env.config
+        self.figure = Figure(figsize=(8.4, 4.4), dpi=80)
+        self.canvas = FigureCanvasAgg(self.figure)
+        self.axes = self.figure.subplots(1, 2)
+        extent = (-0.5, c.width - 0.5, -0.5, c.height - 0.5)
+        blank = np.zeros((c.height, c.width))
+        self.images = []
+        for ax, title, cmap in zip(
+            self.axes, ("target probability P", "search status E / t"), ("viridis", "magma")
+        ):
+            img = ax.imshow(blank, origin="lower", extent=extent, vmin=0, vmax=1, cmap=cmap)
+            self.figure.colorbar(img, ax=ax, fraction=0.046, pad=0.04)
+            ax.set_title(title, fontsize=9)
+            ax.set_xlim(extent[0], extent[1])
+            ax.set_ylim(extent[2], extent[3])
+            ax.tick_params(labelsize=7)
+            self.images.append(img)
+        self._artists: list = []
+        self._window = None
+
+    def _maps(self) -> tuple[np.ndarray, np.ndarray]:
+        world = self.env.world
+        t = max(world.t, 1)
+        prob = world.probability()
+        status = world.search_status / float(t)
+        agent = self.env.render_agent
+        if agent is None:
+            # Team view: per cell, the belief of the UAV that sensed it most recently.
+            latest = np.argmax(world.search_status, axis=0)[None]
+            return np.take_along_axis(prob, latest, 0)[0], status.max(axis=0)
+        i = self.env.agent_name_mapping[agent]
+        return prob[i], status[i]
+
+    def draw(self) -> np.ndarray:
+        from matplotlib.patches import Circle
+
+        env, world = self.env, self.env.world
+        for artist in self._artists:
+            artist.remove()
+        self._artists = []
+        prob, status = self._maps()
+        # Maps are indexed [x, y]; imshow wants [row = y, col = x].
+        self.images[0].set_data(prob.T)
+        self.images[1].set_data(status.T)
+        uavs, targets = world.uav_positions, world.target_cells
+        for ax in self.axes:
+            self._artists += ax.plot(uavs[:, 0], uavs[:, 1], "w^", ms=7, mec="k")
+            self._artists += ax.plot(targets[:, 0], targets[:, 1], "rx", ms=7, mew=2)
+            for x, y in uavs:
+                circle = Circle((x, y), env.config.sensing_radius, fill=False, ec="w", lw=0.6, alpha=0.7)
+                ax.add_patch(circle)
+                self._artists.append(circle)
+        m = env.metrics()
+        view = env.render_agent or "team view"
+        self._artists.append(
+            self.figure.suptitle(
+                f"step {world.t}/{env.config.max_steps}   observation rate {m['observation_rate']:.3f}"
+                f"   exploration rate {m['exploration_rate']:.3f}   [{view}]",
+                fontsize=9,
+            )
+        )
+        self.canvas.draw()
+        frame = np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+        return frame
+
+    def show(self) -> None:
+        """Human mode: a matplotlib window where an interactive backend exists, else nothing."""
+        import matplotlib
+        import matplotlib.pyplot as plt
+
+        if "agg" in matplotlib.get_backend().lower():
+            return
+        if self._window is None:
+            self._window = plt.figure("uav-marl")
+        self._window.clf()
+        self._window.figimage(np.asarray(self.canvas.buffer_rgba()))
+        plt.pause(1.0 / self.env.metadata["render_fps"])
+
+    def close(self) -> None:
+        if self._window is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._window)
+            self._window = None
+
+
+def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 5) -> Path:
+    """Write frames (uint8 ``(H, W, 3)``) as an animated GIF, atomically."""
+    from PIL import Image
+
+    path = Path(path)
+    if not frames:
+        raise ValueError("no frames to write")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images = [Image.fromarray(f) for f in frames]
+    tmp = path.with_name(path.name + ".tmp")
+    images[0].save(
+        tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0
+    )
+    tmp.replace(path)
+    return path

@@ -1,0 +1,269 @@
+"""The search-and-track world as plain array code (no PettingZoo here).
+
+One ``World`` holds the ground truth (UAV cells, continuous target positions), every UAV's
+cognitive maps (log-odds ``Q``, search status ``E``, UAV locations ``L``), the global coverage
+``F`` and the metric counters. ``step`` follows SPEC.md's order: move UAVs and targets, sensing
+areas and neighbours, detections, ``Q``/``E``/``L`` updates (``uav_marl.belief``), metrics and
+rewards. All UAVs are processed at once; no Python loop over cells, UAVs or pairs.
+
+Randomness comes from three generators spawned from the episode seed: initial positions, target
+motion and sensor noise. Target paths therefore do not depend on what the UAVs do, so every
+controller run on the same episode seed meets the same targets.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from uav_marl import belief
+from uav_marl.config import ScenarioConfig
+
+#: Action -> (dx, dy). 0 = stay, then the eight neighbours clockwise from north (+y).
+ACTION_NAMES = ("stay", "N", "NE", "E", "SE", "S", "SW", "W", "NW")
+MOVES = np.array(
+    [(0, 0), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)], dtype=np.int64
+)
+N_ACTIONS = len(MOVES)
+
+
+def disc_offsets(radius: float) -> np.ndarray:
+    """Integer offsets ``(dx, dy)`` with ``dx^2 + dy^2 <= radius^2`` (29 for radius 3)."""
+    r = int(np.floor(radius))
+    dx, dy = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij")
+    inside = dx**2 + dy**2 <= radius**2 + 1e-9
+    return np.stack([dx[inside], dy[inside]], axis=1)
+
+
+def pairwise_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean distances between rows of ``a`` (n, 2) and ``b`` (m, 2): ``(n, m)``."""
+    diff = a[:, None, :].astype(np.float64) - b[None, :, :]
+    return np.sqrt((diff**2).sum(axis=-1))
+
+
+def action_masks(positions: np.ndarray, width: int, height: int) -> np.ndarray:
+    """int8 ``(n, 9)``: 1 where the move keeps the UAV on the grid (stay is always 1)."""
+    new = positions[:, None, :] + MOVES[None]
+    inside = (new[..., 0] >= 0) & (new[..., 0] < width) & (new[..., 1] >= 0) & (new[..., 1] < height)
+    return inside.astype(np.int8)
+
+
+class World:
+    """Ground truth, cognitive maps and metrics of one episode."""
+
+    def __init__(self, config: ScenarioConfig):
+        self.config = config
+        c = config
+        self.shape = (c.width, c.height)
+        self.offsets = disc_offsets(c.sensing_radius)
+        half = c.obs_size // 2
+        self._half = half
+        # For every grid cell, the flat indices of its observation window (clipped to the grid)
+        # and which of them lie inside: observations are then three gathers, cost n x L_o^2.
+        o = np.arange(-half, half + 1)
+        gx = np.arange(c.width)[:, None, None, None] + o[None, None, :, None]  # (W, 1, L, 1)
+        gy = np.arange(c.height)[None, :, None, None] + o[None, None, None, :]  # (1, H, 1, L)
+        inside = ((gx >= 0) & (gx < c.width)) & ((gy >= 0) & (gy < c.height))
+        flat = np.clip(gx, 0, c.width - 1) * c.height + np.clip(gy, 0, c.height - 1)
+        self._window_index = flat.reshape(c.n_cells, c.obs_size, c.obs_size)
+        self._window_inside = inside.reshape(c.n_cells, c.obs_size, c.obs_size)
+        self._uav_index = np.arange(c.n_uavs)
+        self._eye = np.eye(c.n_uavs, dtype=bool)
+        self._pad = int(np.abs(self.offsets).max())
+        self._padded_shape = (c.width + 2 * self._pad, c.height + 2 * self._pad)
+        xs, ys = np.meshgrid(np.arange(c.width), np.arange(c.height), indexing="ij")
+        self._mask_table = action_masks(np.stack([xs.ravel(), ys.ravel()], 1), c.width, c.height)
+        self._mask_table = self._mask_table.reshape(c.width, c.height, N_ACTIONS)
+        self._disc_rows = np.repeat(self._uav_index[:, None], len(self.offsets), axis=1)
+        self._size = np.array(self.shape, dtype=np.float64)
+        self.t = 0
+        #: Set to a dict to accumulate seconds per part of ``step`` (benchmarks/bench_env.py).
+        self.timings: dict[str, float] | None = None
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, seed_sequence: np.random.SeedSequence) -> None:
+        c = self.config
+        init_ss, target_ss, sensor_ss = seed_sequence.spawn(3)
+        init_rng = np.random.default_rng(init_ss)
+        self.target_rng = np.random.default_rng(target_ss)
+        self.sensor_rng = np.random.default_rng(sensor_ss)
+
+        self.t = 0
+        self.uav_positions = np.stack(
+            [init_rng.integers(0, c.width, c.n_uavs), init_rng.integers(0, c.height, c.n_uavs)],
+            axis=1,
+        ).astype(np.int64)
+        self.target_positions = init_rng.random((c.n_targets, 2)) * np.array(self.shape)
+        self.waypoints = init_rng.random((c.n_targets, 2)) * np.array(self.shape)
+
+        n, w, h = c.n_uavs, c.width, c.height
+        self.log_odds = np.zeros((n, w, h), dtype=np.float64)
+        self.search_status = np.zeros((n, w, h), dtype=np.int32)
+        self.coverage = np.zeros((w, h), dtype=np.int64)  # F(x, y): last step covered
+        self.target_observed_steps = np.zeros(c.n_targets, dtype=np.int64)
+        self.local_exploration = np.zeros(n, dtype=np.float64)  # beta_i,t of eq. (37)
+        self.adjacency = self._neighbours()
+        self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self.adjacency, self.shape)
+        self.rewards = np.zeros(n, dtype=np.float64)
+        self.reward_parts = (np.zeros(n), np.zeros(n), np.zeros(n))  # r1, r2, r3 of the last step
+        self.masks = self._mask_table[self.uav_positions[:, 0], self.uav_positions[:, 1]]
+
+    @property
+    def target_cells(self) -> np.ndarray:
+        return np.floor(self.target_positions).astype(np.int64)
+
+    def _neighbours(self, uav_distance: np.ndarray | None = None) -> np.ndarray:
+        """``N_i,t`` as a bool adjacency with a true diagonal (``R_c = 0``: only the diagonal)."""
+        if self.config.comm_radius == 0:
+            return self._eye.copy()
+        if uav_distance is None:
+            uav_distance = pairwise_distance(self.uav_positions, self.uav_positions)
+        return uav_distance <= self.config.comm_radius + 1e-9
+
+    # ------------------------------------------------------------------ dynamics
+    def _move_targets(self) -> None:
+        c = self.config
+        if c.target_speed == 0:
+            return
+        size = self._size
+        if c.target_motion == "random_walk":
+            heading = self.target_rng.uniform(0.0, 2.0 * np.pi, c.n_targets)
+            step = np.empty((c.n_targets, 2))
+            np.cos(heading, out=step[:, 0])
+            np.sin(heading, out=step[:, 1])
+            new = self.target_positions + c.target_speed * step
+        else:  # random_waypoint
+            delta = self.waypoints - self.target_positions
+            dist = np.sqrt((delta**2).sum(axis=1))
+            arrive = dist <= c.target_speed
+            scale = np.where(arrive, 1.0, c.target_speed / np.maximum(dist, 1e-12))
+            new = self.target_positions + delta * scale[:, None]
+            fresh = self.target_rng.random((c.n_targets, 2)) * size
+            self.waypoints = np.where(arrive[:, None], fresh, self.waypoints)
+        # Reflect at the borders, then keep strictly inside [0, L).
+        new = np.abs(new)
+        new = np.where(new >= size, 2.0 * size - new, new)
+        self.target_positions = np.minimum(new, np.nextafter(size, 0.0))
+
+    def step(self, actions: np.ndarray) -> None:
+        """Advance one step with ``actions`` (int array ``(n_uavs,)``, values checked in 0..8)."""
+        c = self.config
+        n, w, h = c.n_uavs, c.width, c.height
+        timings = self.timings
+        if timings is not None:
+            tic = [time.perf_counter()]
+
+            def lap(part: str) -> None:
+                now = time.perf_counter()
+                timings[part] = timings.get(part, 0.0) + now - tic[0]
+                tic[0] = now
+
+        # 1. Motion: an unavailable (off-grid) action leaves the UAV where it is.
+        allowed = self.masks[self._uav_index, actions].astype(bool)
+        self.uav_positions = self.uav_positions + MOVES[actions] * allowed[:, None]
+        self._move_targets()
+        self.t += 1
+        t = self.t
+        if timings is not None:
+            lap("motion")
+
+        # 2. Sensing areas S_i,t and neighbours N_i,t from the new positions. Discs are written
+        # into maps padded by the disc radius, so no bounds test is needed; the interior view is
+        # the grid.
+        pad, (wp, hp) = self._pad, self._padded_shape
+        cells = (self.uav_positions + pad)[:, None, :] + self.offsets[None]  # (n, K, 2), padded
+        cx, cy = cells[..., 0], cells[..., 1]
+        sensed_padded = np.zeros((n, wp, hp), dtype=bool)
+        sensed_padded[self._disc_rows, cx, cy] = True
+        sensed = sensed_padded[:, pad : pad + w, pad : pad + h]
+        uav_uav = pairwise_distance(self.uav_positions, self.uav_positions)
+        self.adjacency = self._neighbours(uav_uav)
+
+        # 3. Detections: Z ~ Bernoulli(P_D) on target cells, Bernoulli(P_F) elsewhere (drawn for
+        # every disc cell, on or off the grid, so the sensor stream does not depend on positions).
+        target_cells = self.target_cells
+        occupied = np.zeros((wp, hp), dtype=bool)
+        occupied[target_cells[:, 0] + pad, target_cells[:, 1] + pad] = True
+        noise = self.sensor_rng.random(cx.shape)
+        hit = noise < np.where(occupied[cx, cy], c.p_detect, c.p_false_alarm)
+        detections_padded = np.zeros((n, wp, hp), dtype=bool)
+        detections_padded[self._disc_rows[hit], cx[hit], cy[hit]] = True
+        detections = detections_padded[:, pad : pad + w, pad : pad + h]
+        if timings is not None:
+            lap("sensing+detections")
+
+        # 4. Information update and fusion.
+        increments = belief.log_odds_increment(detections, sensed, c.p_detect, c.p_false_alarm)
+        fused = belief.fuse_log_odds(self.log_odds, increments, self.adjacency, c.decay)
+        self.log_odds = np.minimum(np.maximum(fused, -belief.Q_MAX, out=fused), belief.Q_MAX, out=fused)
+        self.search_status = belief.fuse_search_status(self.search_status, sensed, self.adjacency, t)
+        self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self.adjacency, self.shape)
+        self.coverage[sensed.any(axis=0)] = t
+        if timings is not None:
+            lap("belief update+fusion")
+
+        # 5. Metrics and rewards.
+        rs = c.sensing_radius
+        uav_target = pairwise_distance(self.uav_positions, target_cells)  # (n, V)
+        in_range = uav_target <= rs + 1e-9
+        self.target_observed_steps += in_range.any(axis=0)
+        track = c.w_track * np.where(in_range, 1.0 + (rs - uav_target) / rs, 0.0).sum(axis=1)
+        exploration = self.search_status.reshape(n, -1).sum(axis=1) / float(t * w * h)
+        explore = c.w_explore * (exploration - self.local_exploration)
+        self.local_exploration = exploration
+        close = (uav_uav <= 2 * rs + 1e-9) & ~self._eye
+        overlap = c.w_overlap * np.where(close, np.exp((2 * rs - uav_uav) / (2 * rs)), 0.0).sum(axis=1)
+        self.reward_parts = (track, explore, overlap)
+        self.rewards = track + explore - overlap
+        self.masks = self._mask_table[self.uav_positions[:, 0], self.uav_positions[:, 1]]
+        if timings is not None:
+            lap("metrics+rewards")
+
+    # ------------------------------------------------------------------ views
+    def observations(self) -> np.ndarray:
+        """float32 ``(n_uavs, 3, L_o, L_o)``: windows of ``P``, ``E / max(t, 1)`` and ``L``."""
+        c = self.config
+        cell = self.uav_positions[:, 0] * c.height + self.uav_positions[:, 1]
+        index = self._window_index[cell] + (self._uav_index * c.n_cells)[:, None, None]
+        inside = self._window_inside[cell]
+        obs = np.empty((c.n_uavs, 3, c.obs_size, c.obs_size), dtype=np.float32)
+        q = self.log_odds.reshape(-1)[index]
+        obs[:, 0] = np.where(inside, 1.0 / (1.0 + np.exp(q)), 0.0)
+        obs[:, 1] = np.where(inside, self.search_status.reshape(-1)[index] / float(max(self.t, 1)), 1.0)
+        obs[:, 2] = np.where(inside, self.uav_locations.reshape(-1)[index], 0.0)
+        return obs
+
+    def global_state(self) -> np.ndarray:
+        """float32 ``(3, W, H)``: true target occupancy, ``F / max(t, 1)``, all-UAV locations."""
+        c = self.config
+        state = np.zeros((3, c.width, c.height), dtype=np.float32)
+        cells = self.target_cells
+        state[0, cells[:, 0], cells[:, 1]] = 1.0
+        state[1] = self.coverage / float(max(self.t, 1))
+        state[2, self.uav_positions[:, 0], self.uav_positions[:, 1]] = 1.0
+        return state
+
+    def agent_states(self) -> np.ndarray:
+        """float32 ``(n_uavs, 4, W, H)``: the global state plus a one-hot of each UAV's own cell."""
+        c = self.config
+        out = np.empty((c.n_uavs, 4, c.width, c.height), dtype=np.float32)
+        out[:, :3] = self.global_state()[None]
+        out[:, 3] = 0.0
+        out[self._uav_index, 3, self.uav_positions[:, 0], self.uav_positions[:, 1]] = 1.0
+        return out
+
+    def probability(self) -> np.ndarray:
+        return belief.probability_from_log_odds(self.log_odds)
+
+    # ------------------------------------------------------------------ metrics
+    def target_observation_rates(self) -> np.ndarray:
+        return self.target_observed_steps / float(max(self.t, 1))
+
+    def observation_rate(self) -> float:
+        """``alpha-bar`` (7)-(8) over the ``t`` steps taken."""
+        return float(self.target_observation_rates().mean())
+
+    def exploration_rate(self) -> float:
+        """``beta`` (9) with ``t`` in place of ``T``."""
+        return float(self.coverage.sum() / (max(self.t, 1) * self.config.n_cells))
