@@ -11,8 +11,7 @@ import sys
 from typing import Sequence
 
 
-class UsageError(Exception):
-    """Bad input from the command line: reported in one line, exit status 2."""
+from uav_marl.errors import UsageError
 
 
 class _Parser(argparse.ArgumentParser):

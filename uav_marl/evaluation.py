@@ -28,6 +28,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from uav_marl.config import SCENARIOS, ScenarioConfig, get_scenario
+from uav_marl.errors import UsageError
 
 HEURISTIC_METHODS = ("random", "acmommt", "aco", "lawnmower", "greedy")
 LEARNED_METHODS = ("ippo", "rippo", "mappo", "rmappo")
@@ -50,7 +51,7 @@ PAPER_UAVS = (4, 6, 8, 10)
 PAPER_EPISODES = 10
 
 
-class HarnessError(ValueError):
+class HarnessError(UsageError, ValueError):
     """Bad harness input (unknown method, missing model, bad parameter file)."""
 
 
@@ -72,7 +73,10 @@ def make_predictor(method: str, params: dict[str, Any] | None = None, model: str
     if method in HEURISTIC_METHODS:
         from baselines import make_controller
 
-        return make_controller(method, params)
+        try:
+            return make_controller(method, params)
+        except (TypeError, ValueError) as exc:
+            raise HarnessError(str(exc)) from exc
     if method in LEARNED_METHODS:
         path = Path(model) if model else default_model_path(method)
         if not path.exists():
@@ -387,8 +391,6 @@ def check_method_params(method: str, params: dict[str, Any]) -> None:
 
 
 def _check_common(args, methods: Sequence[str]) -> None:
-    from uav_marl.cli import UsageError
-
     for m in methods:
         if m not in METHODS:
             raise UsageError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
@@ -404,14 +406,9 @@ def _check_common(args, methods: Sequence[str]) -> None:
 
 
 def _evaluate(args) -> None:
-    from uav_marl.cli import UsageError
-
     _check_common(args, [args.method])
-    try:
-        params = load_params_file(args.params, [args.method]).get(args.method)
-        make_predictor(args.method, params, args.model)  # fail early: missing model, bad params
-    except HarnessError as exc:
-        raise UsageError(str(exc)) from exc
+    params = load_params_file(args.params, [args.method]).get(args.method)
+    make_predictor(args.method, params, args.model)  # fail early: missing model, bad params
     uavs = args.uavs or [SCENARIOS[args.scenario].n_uavs]
     tasks = [
         EpisodeTask(args.method, args.scenario, n, args.seed + k, params, args.model)
@@ -440,18 +437,13 @@ def benchmark_tasks(methods, scales, uavs, episodes, seed, params_by_method) -> 
 
 
 def _benchmark(args) -> None:
-    from uav_marl.cli import UsageError
-
     methods = args.methods or available_methods()
     args.scenario = PAPER_SCALES[0]
     args.scenarios = args.scales
     _check_common(args, methods)
-    try:
-        params = load_params_file(args.params, methods)
-        for m in methods:
-            make_predictor(m, params.get(m))
-    except HarnessError as exc:
-        raise UsageError(str(exc)) from exc
+    params = load_params_file(args.params, methods)
+    for m in methods:
+        make_predictor(m, params.get(m))  # fail early: missing model, bad params
     quick = args.quick
     uavs = args.uavs or ((4, 8) if quick else PAPER_UAVS)
     episodes = args.episodes or (2 if quick else PAPER_EPISODES)

@@ -1,0 +1,114 @@
+"""The evaluation harness: rows, resume, parallel workers, aggregates."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from uav_marl import evaluation as ev
+from uav_marl.evaluation import EpisodeTask, run_tasks
+
+
+def tasks(methods=("random", "aco"), uavs=(2, 3), episodes=2, max_steps=20):
+    return [
+        EpisodeTask(m, "20x20", n, 100 + k, overrides={"max_steps": max_steps})
+        for m in methods for n in uavs for k in range(episodes)
+    ]
+
+
+def test_rows_have_every_field(tmp_path):
+    out = tmp_path / "ep.csv"
+    assert run_tasks(tasks(), out, jobs=1) == 8
+    df = pd.read_csv(out)
+    assert list(df.columns) == list(ev.ROW_FIELDS)
+    assert len(df) == 8 and (df["steps"] == 20).all()
+    assert set(df["method"]) == {"random", "aco"}
+    row = df.iloc[0]
+    assert 0 <= row["observation_rate"] <= 1 and 0 <= row["exploration_rate"] <= 1
+    assert row["team_return"] == pytest.approx(row["mean_uav_return"] * row["n_uavs"])
+
+
+def test_rerun_skips_and_resumes_after_partial_line(tmp_path):
+    out = tmp_path / "ep.csv"
+    run_tasks(tasks()[:5], out, jobs=1)
+    with open(out, "a") as f:  # an interrupted write
+        f.write("random,default,20x20,20,20,3")
+    assert run_tasks(tasks(), out, jobs=1) == 3
+    df = pd.read_csv(out)
+    assert len(df) == 8 and not df.duplicated(list(ev.KEY_FIELDS)).any()
+    assert run_tasks(tasks(), out, jobs=1) == 0
+
+
+def test_parallel_workers_give_the_same_rows(tmp_path):
+    run_tasks(tasks(), tmp_path / "a.csv", jobs=1)
+    run_tasks(tasks(), tmp_path / "b.csv", jobs=2)
+    cols = ["method", "n_uavs", "seed", "observation_rate", "exploration_rate", "team_return"]
+    a = pd.read_csv(tmp_path / "a.csv")[cols].sort_values(cols[:3]).reset_index(drop=True)
+    b = pd.read_csv(tmp_path / "b.csv")[cols].sort_values(cols[:3]).reset_index(drop=True)
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_same_seed_same_targets_for_every_method(tmp_path):
+    """A target's observation history differs by method, but what no UAV ever changes - the
+    episode's initial state and target paths - is fixed by the seed alone."""
+    import uav_marl
+
+    paths = []
+    for method in ("random", "lawnmower"):
+        predictor = ev.make_predictor(method)
+        env = uav_marl.parallel_env("20x20", n_uavs=3)
+        env.reset(seed=42)
+        predictor.reset(env.config, seed=ev.controller_seed(method, 42))
+        steps = []
+        while env.agents:
+            actions, _ = predictor.predict(env.knowledge())
+            env.step(dict(zip(env.agents, actions.tolist())))
+            steps.append(env.target_cells.copy())
+        paths.append(np.array(steps))
+    np.testing.assert_array_equal(paths[0], paths[1])
+
+
+def test_summary_is_computed_from_rows(tmp_path):
+    out = tmp_path / "ep.csv"
+    run_tasks(tasks(episodes=3), out, jobs=1)
+    df = ev.read_rows(out)
+    summary = ev.summarize(df)
+    assert len(summary) == 4
+    for _, s in summary.iterrows():
+        g = df[(df.method == s.method) & (df.n_uavs == s.n_uavs)]
+        assert s.episodes == 3
+        assert s.observation_rate_mean == pytest.approx(g.observation_rate.mean())
+        assert s.observation_rate_std == pytest.approx(g.observation_rate.std(ddof=1))
+        assert s.observation_rate_ci_low <= s.observation_rate_mean <= s.observation_rate_ci_high
+
+
+def test_iqm_and_bootstrap():
+    assert ev.iqm(np.array([0, 1, 2, 3, 4, 5, 6, 100])) == pytest.approx(np.mean([2, 3, 4, 5]))
+    lo, hi = ev.bootstrap_ci(np.full(5, 0.3))
+    assert lo == hi == pytest.approx(0.3)
+    rng = np.random.default_rng(0)
+    lo, hi = ev.bootstrap_ci(rng.normal(1.0, 1.0, 400))
+    assert lo < 1.0 < hi and hi - lo < 0.3
+
+
+def test_unknown_method_and_missing_model():
+    with pytest.raises(ev.HarnessError, match="unknown method 'nope'"):
+        ev.make_predictor("nope")
+    with pytest.raises(ev.HarnessError, match="no trained model"):
+        ev.make_predictor("ippo", model="/nonexistent/model.zip")
+
+
+def test_params_file(tmp_path):
+    f = tmp_path / "p.json"
+    f.write_text('{"aco": {"q0": 0.5}, "random": {}}')
+    assert ev.load_params_file(f, ["aco"]) == {"aco": {"q0": 0.5}}
+    f.write_text('{"method": "aco", "params": {"q0": 0.7}}')
+    assert ev.load_params_file(f, ["aco"]) == {"aco": {"q0": 0.7}}
+    f.write_text('{"aco": {"qq": 0.5}}')
+    with pytest.raises(ev.HarnessError, match="qq"):
+        ev.load_params_file(f, ["aco"])
+    f.write_text('{"acoo": {}}')
+    with pytest.raises(ev.HarnessError, match="acoo"):
+        ev.load_params_file(f, ["aco"])
+    f.write_text("{nope")
+    with pytest.raises(ev.HarnessError, match="cannot read"):
+        ev.load_params_file(f, ["aco"])
