@@ -72,9 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="uav-marl", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_render(sub)
-    from uav_marl import evaluation
+    from uav_marl import evaluation, experiments, learning
 
     evaluation.add_commands(sub)
+    learning.add_commands(sub)
+    experiments.add_commands(sub)
     return parser
 
 

@@ -120,11 +120,11 @@ class EpisodeTask:
         return config.replace(**self.overrides) if self.overrides else config
 
 
-def run_episode(task: EpisodeTask, predictor=None) -> dict[str, Any]:
-    """Run one episode; returns its CSV row."""
+def run_episode(task: EpisodeTask, predictor=None, config: ScenarioConfig | None = None) -> dict[str, Any]:
+    """Run one episode (on ``config`` if given, else the task's scenario); returns its CSV row."""
     import uav_marl
 
-    config = task.config()
+    config = config or task.config()
     if predictor is None:
         predictor = make_predictor(task.method, task.params, task.model)
     env = uav_marl.parallel_env(config)

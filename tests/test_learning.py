@@ -1,0 +1,178 @@
+"""Learned baselines with tiny budgets: the SuperSuit adapter's fixes, masking, train/save/load."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from uav_marl import ScenarioConfig
+from uav_marl.learning import (
+    ALGORITHMS,
+    ModelPredictor,
+    RunSpec,
+    TrainParams,
+    build_model,
+    make_training_env,
+    train,
+)
+from uav_marl.vec_env import make_vec_env
+
+TINY = dict(n_envs=2, n_steps=8, batch_size=24, n_epochs=1, features_dim=16, channels=4, hidden=8, lstm_hidden=8)
+SMALL = ScenarioConfig(width=9, height=7, n_uavs=3, n_targets=3, max_steps=12)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    torch.set_num_threads(1)
+
+
+def test_time_limit_is_truncation_with_terminal_observation():
+    venv = make_vec_env(SMALL, n_copies=2)
+    venv.seed(0)
+    venv.reset()
+    for step in range(SMALL.max_steps):
+        _, _, dones, infos = venv.step(np.zeros(venv.num_envs, dtype=np.int64))
+        last = step == SMALL.max_steps - 1
+        assert dones.all() == last and dones.any() == last
+    assert all(info["TimeLimit.truncated"] for info in infos)
+    assert all("terminal_observation" in info for info in infos)
+    assert len({id(info) for info in infos}) == len(infos)  # one dict per slot
+
+
+def test_seed_reproduces_and_copies_differ():
+    def first_obs(seed):
+        venv = make_vec_env(SMALL, n_copies=2, include_state=True)
+        venv.seed(seed)
+        return venv.reset()
+
+    a, b, c = first_obs(5), first_obs(5), first_obs(6)
+    np.testing.assert_array_equal(a["state"], b["state"])
+    assert not np.array_equal(a["state"], c["state"])
+    n = SMALL.n_uavs
+    assert not np.array_equal(a["state"][0], a["state"][n])  # copy 0 and copy 1 are different episodes
+
+
+def test_action_masks_answered_for_maskable_ppo():
+    from sb3_contrib import MaskablePPO
+
+    venv = make_vec_env(SMALL, n_copies=2)
+    venv.seed(0)
+    obs = venv.reset()
+    masks = venv.env_method("action_masks")
+    assert venv.has_attr("action_masks")
+    np.testing.assert_array_equal(np.stack(masks), obs["action_mask"].astype(bool))
+    model = MaskablePPO("MultiInputPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, seed=0)
+    model.learn(32)
+
+
+def test_truncation_bootstraps_the_value():
+    params = TrainParams(**{**TINY, "normalize_reward": False, "n_steps": SMALL.max_steps})
+    venv = make_training_env(SMALL, "ippo", params)
+    model = build_model("ippo", venv, params, seed=0)
+    raw = {}
+
+    original = venv.step_wait
+
+    def step_wait():
+        obs, rewards, dones, infos = original()
+        raw["rewards"], raw["infos"] = rewards.copy(), infos
+        return obs, rewards, dones, infos
+
+    venv.step_wait = step_wait
+    _, callback = model._setup_learn(SMALL.max_steps * venv.num_envs, None)
+    model.collect_rollouts(venv, callback, model.rollout_buffer, n_rollout_steps=SMALL.max_steps)
+    terminal = {k: np.stack([i["terminal_observation"][k] for i in raw["infos"]]) for k in raw["infos"][0]["terminal_observation"]}
+    with torch.no_grad():
+        values = model.policy.predict_values(model.policy.obs_to_tensor(terminal)[0]).numpy().ravel()
+    stored = model.rollout_buffer.rewards[-1]
+    np.testing.assert_allclose(stored, raw["rewards"] + model.gamma * values, rtol=1e-5, atol=1e-5)
+    assert np.abs(values).max() > 0
+
+
+def test_masked_actions_never_sampled():
+    from uav_marl.world import N_ACTIONS
+
+    params = TrainParams(**TINY)
+    venv = make_training_env(SMALL, "ippo", params)
+    model = build_model("ippo", venv, params, seed=0)
+    rng = np.random.default_rng(0)
+    masks = (rng.random((256, N_ACTIONS)) < 0.4).astype(np.float32)
+    masks[:, 0] = 1.0
+    obs = {"obs": rng.random((256, 3, 7, 7)).astype(np.float32), "action_mask": masks}
+    for _ in range(20):
+        actions, _ = model.predict(obs, deterministic=False)
+        assert masks[np.arange(256), actions].all()
+    tensor_obs, _ = model.policy.obs_to_tensor(obs)
+    with torch.no_grad():
+        dist = model.policy.get_distribution(tensor_obs)
+        probs = dist.distribution.probs.numpy()
+    assert probs[masks == 0].max() < 1e-12
+    # Training sees the mask too: log-probs of the actions in the buffer come from masked logits.
+    model.learn(64)
+    buf = model.rollout_buffer
+    taken = buf.actions.reshape(-1).astype(int)
+    stored_masks = buf.observations["action_mask"].reshape(-1, N_ACTIONS)
+    assert stored_masks[np.arange(len(taken)), taken].all()
+
+
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
+    spec = RunSpec(algo, "train", seed=1, timesteps=40, out=str(tmp_path), params=dict(TINY),
+                   eval_every=20, eval_episodes=1, final_eval_episodes=1, checkpoint_every=20,
+                   overrides=dict(max_steps=10))
+    final = train(spec, progress=False)
+    run = spec.directory
+    assert (run / "model.zip").exists() and (run / "run.json").exists()
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["timesteps_env"] == 40 and meta["timesteps_agent"] == 40 * 5
+    curve = (run / "learning_curve.csv").read_text().splitlines()
+    assert curve[0].startswith("env_steps,agent_steps") and len(curve) >= 3
+    assert 0 <= final["observation_rate"] <= 1
+    predictor = ModelPredictor.load(run / "model.zip")
+    assert predictor.algo == algo
+    # The policy reads only its window: it runs on another scale and UAV count.
+    from uav_marl.evaluation import EpisodeTask, run_episode
+
+    row = run_episode(EpisodeTask(algo, "30x30", 3, 7, overrides={"max_steps": 15}), predictor)
+    assert row["steps"] == 15 and row["n_uavs"] == 3
+
+
+def test_same_seed_same_first_update():
+    def first_update(seed):
+        params = TrainParams(**TINY)
+        venv = make_training_env(SMALL, "mappo", params)
+        model = build_model("mappo", venv, params, seed=seed)
+        model.learn(params.n_envs * SMALL.n_uavs * params.n_steps)
+        return torch.cat([p.detach().flatten() for p in model.policy.parameters()])
+
+    a, b, c = first_update(3), first_update(3), first_update(4)
+    assert torch.equal(a, b)
+    assert not torch.equal(a, c)
+
+
+def test_resume_continues_from_checkpoint(tmp_path):
+    base = dict(algo="ippo", scenario="train", seed=0, out=str(tmp_path), params=dict(TINY), eval_every=16,
+                eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=10))
+    train(RunSpec(timesteps=32, **base), progress=False)
+    run = tmp_path / "train__ippo__0"
+    (run / "model.zip").unlink()  # as if interrupted after the last checkpoint
+    ckpts = sorted((run / "checkpoints").glob("model_*.zip"))
+    assert ckpts, "checkpoints written"
+    train(RunSpec(timesteps=64, **base), resume=True, progress=False)
+    import pandas as pd
+
+    curve = pd.read_csv(run / "learning_curve.csv")
+    assert curve["env_steps"].is_monotonic_increasing and not curve["env_steps"].duplicated().any()
+    assert curve["env_steps"].max() >= 64
+    with pytest.raises(Exception, match="exists; pass --resume"):
+        train(RunSpec(timesteps=64, **base), progress=False)
+
+
+def test_bad_train_params_named():
+    from uav_marl.learning import check_train_params
+
+    with pytest.raises(ValueError, match="lr"):
+        check_train_params("ppo", {"lr": 1})
+    with pytest.raises(ValueError, match="gamma"):
+        check_train_params("ippo", {"gamma": 1.5})

@@ -1,0 +1,169 @@
+"""The world as an SB3 vector environment: one slot per agent, several copies, through SuperSuit.
+
+``make_vec_env`` builds ``TrainingEnv`` (the PettingZoo env with dict observations), flattens it with
+SuperSuit's ``pettingzoo_env_to_vec_env_v1``, concatenates copies with ``concat_vec_envs_v1``
+(``base_class="gymnasium"``) and wraps the result in ``UavVecEnv``, a small SB3 ``VecEnv`` of our own
+in place of SuperSuit's SB3 wrapper. It fixes the traps listed in ``shared/BASELINES.md``:
+
+- truncation at the time limit is reported as ``info["TimeLimit.truncated"] = True`` beside the
+  terminal observation, so SB3 bootstraps the value there instead of treating it as termination;
+- ``seed()`` works: the next ``reset`` seeds copy ``i`` with ``seed + i`` (copies would otherwise share
+  one generator state, being pickled clones);
+- ``action_masks()`` / ``env_method("action_masks")`` / ``has_attr`` answer from the latest infos
+  (what sb3-contrib's ``MaskablePPO`` asks for);
+- every slot gets its own info dict.
+
+Each slot's observation is a ``Dict``: ``obs`` (the ``(3, L_o, L_o)`` window), ``action_mask`` (9
+floats) and, for a centralised critic, ``state`` (the agent-specific global state ``(4, W, H)``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from uav_marl.config import ScenarioConfig
+from uav_marl.env import UavSearchTrackEnv
+from uav_marl.world import N_ACTIONS
+
+
+class TrainingEnv(ParallelEnv):
+    """``UavSearchTrackEnv`` with dict observations for the learned policies."""
+
+    metadata = {"name": "uav_search_track_training_v0", "render_modes": []}
+
+    def __init__(self, config: ScenarioConfig, include_state: bool = False):
+        self.env = UavSearchTrackEnv(config)
+        self.config = config
+        self.include_state = include_state
+        self.possible_agents = self.env.possible_agents
+        self.render_mode = None
+        c = config
+        parts = {
+            "obs": self.env.observation_space(self.possible_agents[0]),
+            "action_mask": spaces.Box(0.0, 1.0, (N_ACTIONS,), dtype=np.float32),
+        }
+        if include_state:
+            parts["state"] = spaces.Box(0.0, 1.0, (4, c.width, c.height), dtype=np.float32)
+        self._space = spaces.Dict(parts)
+        self._action_space = spaces.Discrete(N_ACTIONS)
+
+    @property
+    def agents(self):
+        return self.env.agents
+
+    def observation_space(self, agent):
+        return self._space
+
+    def action_space(self, agent):
+        return self._action_space
+
+    def _dict_obs(self, obs: dict, infos: dict) -> dict:
+        states = self.env.agent_states() if self.include_state else None
+        out = {}
+        for i, agent in enumerate(self.possible_agents):
+            o = {"obs": obs[agent], "action_mask": infos[agent]["action_mask"].astype(np.float32)}
+            if states is not None:
+                o["state"] = states[i]
+            out[agent] = o
+        return out
+
+    def reset(self, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        return self._dict_obs(obs, infos), infos
+
+    def step(self, actions):
+        obs, rewards, terms, truncs, infos = self.env.step(actions)
+        return self._dict_obs(obs, infos), rewards, terms, truncs, infos
+
+    def metrics(self):
+        return self.env.metrics()
+
+
+def make_vec_env(config: ScenarioConfig, n_copies: int, include_state: bool = False) -> "UavVecEnv":
+    import supersuit as ss
+
+    markov = ss.pettingzoo_env_to_vec_env_v1(TrainingEnv(config, include_state))
+    concat = ss.concat_vec_envs_v1(markov, n_copies, num_cpus=0, base_class="gymnasium")
+    return UavVecEnv(concat, n_agents=config.n_uavs)
+
+
+class UavVecEnv(VecEnv):
+    """SB3 ``VecEnv`` over SuperSuit's ``ConcatVecEnv`` (see the module docstring)."""
+
+    def __init__(self, venv, n_agents: int):
+        self.venv = venv
+        self.n_agents = n_agents
+        super().__init__(venv.num_envs, venv.observation_space, venv.action_space)
+        self._actions = None
+        self._masks = np.ones((self.num_envs, N_ACTIONS), dtype=np.int8)
+        self.render_mode = None
+
+    # -- seeding and reset
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        self._seeds = [seed + i for i in range(self.num_envs)]
+        return self._seeds
+
+    def reset(self):
+        base = self._seeds[0] if self._seeds and self._seeds[0] is not None else None
+        # ConcatVecEnv gives copy i the seed base + i (base stepped by copies, not slots).
+        obs, infos = self.venv.reset(seed=base)
+        self._reset_seeds()
+        self.reset_infos = [dict(i) for i in infos]
+        self._store_masks(self.reset_infos)
+        return obs
+
+    def _store_masks(self, infos) -> None:
+        for i, info in enumerate(infos):
+            mask = info.get("action_mask")
+            if mask is not None:
+                self._masks[i] = mask
+
+    # -- stepping
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        obs, rewards, terms, truncs, infos = self.venv.step(self._actions)
+        terms = np.asarray(terms, dtype=bool)
+        truncs = np.asarray(truncs, dtype=bool)
+        infos = [dict(i) for i in infos]
+        for i in np.flatnonzero(truncs & ~terms):
+            infos[i]["TimeLimit.truncated"] = True
+        self._store_masks(infos)
+        return obs, np.asarray(rewards, dtype=np.float32), terms | truncs, infos
+
+    # -- what MaskablePPO and SB3 helpers ask for
+    def action_masks(self) -> np.ndarray:
+        return self._masks.astype(bool)
+
+    def has_attr(self, attr_name: str) -> bool:
+        return attr_name in ("action_masks", "render_mode")
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [None] * len(self._get_indices(indices))
+        raise AttributeError(f"UavVecEnv slots have no attribute {attr_name!r}")
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise AttributeError(f"UavVecEnv does not set {attr_name!r} on its slots")
+
+    def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list[Any]:
+        if method_name == "action_masks":
+            return [self._masks[i].astype(bool) for i in self._get_indices(indices)]
+        raise AttributeError(f"UavVecEnv slots have no method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False] * len(self._get_indices(indices))
+
+    def get_images(self):
+        return [None] * self.num_envs
+
+    def close(self) -> None:
+        self.venv.close()
