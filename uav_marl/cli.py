@@ -77,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluation.add_commands(sub)
     learning.add_commands(sub)
     experiments.add_commands(sub)
+    from tuning.study import add_commands as add_tune
+
+    add_tune(sub)
     return parser
 
 

@@ -1,0 +1,175 @@
+"""Optuna tuning: shared studies, resume after a killed worker, pruning, storage errors."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import optuna
+import pytest
+
+from tuning.samplers import SAMPLERS, params_of
+from uav_marl.evaluation import METHODS
+
+QUICK = ["--scenario", "train", "--uavs", "2", "--episodes", "1"]
+
+
+def tune(tmp_path, *args, wait=True):
+    cmd = [sys.executable, "-m", "uav_marl", "tune", *args]
+    if not wait:
+        return subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+
+
+def load(url, name):
+    return optuna.load_study(study_name=name, storage=url)
+
+
+def finished(study):
+    return [t for t in study.trials if t.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)]
+
+
+def test_every_method_has_a_sampler_whose_params_are_accepted():
+    from uav_marl.evaluation import check_method_params
+
+    assert set(SAMPLERS) == set(METHODS)
+    for method, sampler in SAMPLERS.items():
+        study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+        trial = study.ask()
+        params = sampler(trial)
+        check_method_params(method, params)  # raises on a bad key or value
+        study.tell(trial, 0.0)
+        assert params_of(study.trials[0], method) == params
+
+
+def test_two_workers_finish_the_study_exactly(tmp_path):
+    url = f"sqlite:///{tmp_path}/s.db"
+    r = tune(tmp_path, "--method", "greedy", "--trials", "8", "--jobs", "2", "--storage", url, "--study-name", "g", *QUICK)
+    assert r.returncode == 0, r.stderr
+    study = load(url, "g")
+    done = finished(study)
+    assert len(done) == 8
+    assert len({t.number for t in done}) == 8
+    assert len({json.dumps(t.params, sort_keys=True) for t in done}) == 8
+    out = tmp_path / "results" / "tuning" / "g"
+    best = json.loads((out / "best_params.json").read_text())
+    assert best["method"] == "greedy" and set(best["params"]) == {"w_track", "w_overlap"}
+    assert (out / "trials.csv").exists() and (out / "history.png").exists()
+    # A rerun with more trials completes only what is missing.
+    r = tune(tmp_path, "--method", "greedy", "--trials", "10", "--jobs", "2", "--storage", url, "--study-name", "g", *QUICK)
+    assert r.returncode == 0, r.stderr
+    assert len(finished(load(url, "g"))) == 10
+
+
+def test_killed_worker_is_completed_by_a_rerun(tmp_path):
+    url = f"sqlite:///{tmp_path}/s.db"
+    args = ["--method", "aco", "--trials", "6", "--storage", url, "--study-name", "k", "--heartbeat", "1",
+            "--scenario", "train", "--uavs", "3", "--episodes", "2"]
+    proc = tune(tmp_path, *args, wait=False)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        time.sleep(0.3)
+        os.kill(proc.pid, signal.SIGSTOP)  # frozen: the trial states cannot change under us
+        try:
+            study = load(url, "k")
+        except KeyError:
+            os.kill(proc.pid, signal.SIGCONT)
+            continue
+        states = [t.state for t in study.trials]
+        if len(finished(study)) >= 2 and optuna.trial.TrialState.RUNNING in states:
+            break
+        os.kill(proc.pid, signal.SIGCONT)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    study = load(url, "k")
+    assert any(t.state == optuna.trial.TrialState.RUNNING for t in study.trials), "killed mid-trial"
+    r = tune(tmp_path, *args)
+    assert r.returncode == 0, r.stderr
+    study = load(url, "k")
+    assert len(finished(study)) == 6
+    assert not any(t.state == optuna.trial.TrialState.RUNNING for t in study.trials)
+    retried = [t for t in study.trials if optuna.storages.RetryHeartbeatStaleTrialCallback.retried_trial_number(t) is not None]
+    assert retried and retried[0].state == optuna.trial.TrialState.COMPLETE
+
+
+def test_nan_loss_prunes_and_reports_reach_the_pruner(tmp_path, monkeypatch):
+    from tuning import study as st
+    import uav_marl.learning as learning
+
+    calls = []
+
+    def fake_train(spec, resume, progress, on_evaluation, threads):
+        calls.append(spec.params)
+        on_evaluation(5000, {"observation_rate": 0.1, "exploration_rate": 0.2, "episode_reward": 1.0})
+        raise FloatingPointError("training loss became nan")
+
+    monkeypatch.setattr(learning, "train", fake_train)
+    objective = st.Objective("ippo", "train", [2], 1, "sum", False, 1, 10_000, 5000, tmp_path)
+    study = optuna.create_study(direction="maximize")
+    study.optimize(objective, n_trials=1)
+    t = study.trials[0]
+    assert t.state == optuna.trial.TrialState.PRUNED
+    assert t.intermediate_values == {5000: pytest.approx(0.3)}
+    assert calls and "learning_rate" in calls[0]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--method", "nope"], "unknown method 'nope'"),
+    (["--method", "aco", "--metric", "fun"], "unknown metric 'fun'"),
+    (["--method", "aco", "--storage", "postgresql://user:s3cret@127.0.0.1:1/nodb"], "cannot open storage"),
+    (["--method", "aco", "--storage", "nosuchdb://x"], "cannot open storage"),
+])
+def test_bad_input_one_line_exit_2(tmp_path, args, needle):
+    r = tune(tmp_path, *args, "--trials", "1")
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert "s3cret" not in r.stderr + r.stdout
+    assert not (tmp_path / "results").exists()
+
+
+def test_bad_input_leaves_an_existing_study_intact(tmp_path):
+    url = f"sqlite:///{tmp_path}/s.db"
+    assert tune(tmp_path, "--method", "greedy", "--trials", "2", "--storage", url, "--study-name", "x", *QUICK).returncode == 0
+    r = tune(tmp_path, "--method", "greedy", "--trials", "2", "--storage", url, "--study-name", "x", "--pareto", *QUICK)
+    assert r.returncode == 2 and "study 'x'" in r.stderr
+    assert len(finished(load(url, "x"))) == 2
+
+
+def test_params_file_feeds_benchmark_and_rejects_unknown_keys(tmp_path):
+    best = tmp_path / "best.json"
+    best.write_text(json.dumps({"method": "greedy", "params": {"w_track": 1.0, "w_overlap": 0.5}}))
+    r = subprocess.run([sys.executable, "-m", "uav_marl", "benchmark", "--methods", "greedy", "--scales", "20x20",
+                        "--uavs", "2", "--episodes", "1", "--jobs", "1", "--params", str(best), "--out-dir", "b"],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    import pandas as pd
+
+    rows = pd.read_csv(tmp_path / "b" / "episodes.csv")
+    assert (rows.params != "default").all()
+    best.write_text(json.dumps({"method": "greedy", "params": {"w_trak": 1.0}}))
+    r = subprocess.run([sys.executable, "-m", "uav_marl", "benchmark", "--methods", "greedy", "--params", str(best),
+                        "--out-dir", "c"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 2 and "w_trak" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "c").exists()
+
+
+POSTGRES = os.environ.get("UAV_MARL_TEST_POSTGRES")
+
+
+@pytest.mark.skipif(not POSTGRES, reason="UAV_MARL_TEST_POSTGRES not set (.ci/run starts a server and sets it)")
+def test_postgres_study_from_two_processes(tmp_path):
+    name = f"pg_{os.getpid()}_{int(time.time())}"
+    r = tune(tmp_path, "--method", "lawnmower", "--trials", "6", "--jobs", "2", "--storage", POSTGRES,
+             "--study-name", name, *QUICK)
+    assert r.returncode == 0, r.stderr
+    from tuning.study import resolve_storage_url
+
+    study = load(resolve_storage_url(POSTGRES), name)
+    done = finished(study)
+    assert len(done) == 6 and len({t.number for t in done}) == 6
+    password = os.environ.get("UAV_MARL_DB_PASSWORD")
+    if password:
+        assert password not in r.stdout + r.stderr

@@ -1,0 +1,1 @@
+"""Optuna tuning of every method: samplers (``tuning.samplers``) and studies (``tuning.study``)."""

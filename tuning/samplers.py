@@ -1,0 +1,92 @@
+"""Search spaces, one sampler per method, in a registry (the rl-baselines3-zoo way).
+
+Each sampler maps an Optuna trial to the parameter dict of that method (``baselines`` Params for
+the heuristics, ``uav_marl.learning.TrainParams`` for the learned ones).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import optuna
+
+
+def sample_ppo_params(trial: optuna.Trial) -> dict[str, Any]:
+    """PPO-family hyperparameters, shared by ippo, rippo, mappo, rmappo."""
+    n_steps = trial.suggest_categorical("n_steps", [25, 50, 100])
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "n_steps": n_steps,
+        "batch_size": trial.suggest_categorical("batch_size", [500, 1000, 2000]),
+        "n_epochs": trial.suggest_int("n_epochs", 3, 10),
+        "gamma": trial.suggest_categorical("gamma", [0.95, 0.98, 0.99, 0.995]),
+        "gae_lambda": trial.suggest_float("gae_lambda", 0.9, 0.99),
+        "clip_range": trial.suggest_float("clip_range", 0.1, 0.3),
+        "ent_coef": trial.suggest_float("ent_coef", 1e-4, 5e-2, log=True),
+        "max_grad_norm": trial.suggest_categorical("max_grad_norm", [0.5, 1.0, 10.0]),
+        "hidden": trial.suggest_categorical("hidden", [32, 64, 128]),
+        "features_dim": trial.suggest_categorical("features_dim", [64, 128]),
+        "normalize_reward": trial.suggest_categorical("normalize_reward", [True, False]),
+    }
+
+
+def sample_acmommt_params(trial: optuna.Trial) -> dict[str, Any]:
+    dr1 = trial.suggest_float("dr1", 0.3, 2.0)
+    return {
+        "p_min": trial.suggest_float("p_min", 0.5, 0.95),
+        "do2": trial.suggest_float("do2", 0.1, 1.0),
+        "do4_extra": trial.suggest_float("do4_extra", 0.5, 4.0),
+        "dr1": dr1,
+        "dr2": dr1 + trial.suggest_float("dr2_minus_dr1", 0.1, 2.0),
+        "w_low": trial.suggest_float("w_low", 0.0, 1.0),
+    }
+
+
+def sample_aco_params(trial: optuna.Trial) -> dict[str, Any]:
+    return {
+        "rho": trial.suggest_float("rho", 0.1, 0.9),
+        "rho_regrow": trial.suggest_float("rho_regrow", 1e-3, 0.2, log=True),
+        "alpha": trial.suggest_float("alpha", 0.0, 3.0),
+        "beta": trial.suggest_float("beta", 0.0, 4.0),
+        "q0": trial.suggest_float("q0", 0.5, 1.0),
+        "info_timescale": trial.suggest_float("info_timescale", 0.25, 4.0, log=True),
+        "p_min": trial.suggest_float("p_min", 0.5, 0.95),
+    }
+
+
+def sample_lawnmower_params(trial: optuna.Trial) -> dict[str, Any]:
+    return {
+        "lane_spacing": trial.suggest_float("lane_spacing", 0.5, 1.5),
+        "track_steps": trial.suggest_int("track_steps", 0, 40),
+        "p_min": trial.suggest_float("p_min", 0.5, 0.95),
+    }
+
+
+def sample_greedy_params(trial: optuna.Trial) -> dict[str, Any]:
+    return {
+        "w_track": trial.suggest_float("w_track", 0.0, 2.0),
+        "w_overlap": trial.suggest_float("w_overlap", 0.0, 4.0),
+    }
+
+
+def sample_random_params(trial: optuna.Trial) -> dict[str, Any]:
+    return {}
+
+
+SAMPLERS: dict[str, Callable[[optuna.Trial], dict[str, Any]]] = {
+    "random": sample_random_params,
+    "acmommt": sample_acmommt_params,
+    "aco": sample_aco_params,
+    "lawnmower": sample_lawnmower_params,
+    "greedy": sample_greedy_params,
+    "ippo": sample_ppo_params,
+    "rippo": sample_ppo_params,
+    "mappo": sample_ppo_params,
+    "rmappo": sample_ppo_params,
+}
+
+
+def params_of(trial: optuna.trial.FrozenTrial, method: str) -> dict[str, Any]:
+    """The method's parameter dict for a finished trial (re-derived through the sampler)."""
+    fixed = optuna.trial.FixedTrial(trial.params)
+    return SAMPLERS[method](fixed)

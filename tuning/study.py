@@ -1,0 +1,354 @@
+"""Optuna studies for every method, on Optuna's own storage, pruning and retry mechanisms.
+
+- Storage: ``sqlite:///results/tuning/studies.db`` by default; any Optuna/SQLAlchemy URL with
+  ``--storage`` (PostgreSQL for workers on several machines). A password is taken from the
+  ``UAV_MARL_DB_PASSWORD`` environment variable when the URL names a user but no password, and
+  URLs are only ever printed with the password hidden. ``UAV_MARL_STORAGE`` may hold the whole URL.
+- Reruns continue the same study (``load_if_exists``). ``--trials N`` is the total number of
+  finished (complete or pruned) trials: workers stop when the study has them, so a rerun completes
+  only what is missing. A worker that dies leaves a RUNNING trial whose heartbeat stops; after the
+  grace period it is failed and re-queued with the same parameters (Optuna's
+  ``RetryHeartbeatStaleTrialCallback``), so a rerun completes it.
+- A trial that would take the study past N (two workers starting at once) stops at its first line
+  and is recorded as FAIL with the user attribute ``surplus``; it is never counted or exported as
+  a result.
+- Objective: the evaluation harness on the benchmark's episode seeds (``SEED_BASE + k``), metric
+  ``observation_rate``, ``exploration_rate``, ``episode_reward`` (mean per-UAV return) or ``sum``
+  (observation + exploration rate); ``--pareto`` optimises (observation rate, exploration rate).
+  Learned methods train for ``--timesteps`` environment steps, report their periodic evaluations
+  to the pruner and turn a NaN loss into a pruned trial.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import warnings
+
+import numpy as np
+import optuna
+from optuna.trial import TrialState
+
+# Heartbeat retries and fail_stale_trials are stable in practice but flagged experimental.
+warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+
+from tuning.samplers import SAMPLERS, params_of
+from uav_marl.config import SCENARIOS
+from uav_marl.errors import UsageError
+from uav_marl.evaluation import (
+    LEARNED_METHODS,
+    METHODS,
+    SEED_BASE,
+    EpisodeTask,
+    run_episode,
+    write_atomic,
+)
+
+METRICS = ("observation_rate", "exploration_rate", "episode_reward", "sum")
+DEFAULT_DIR = Path("results/tuning")
+DEFAULT_STORAGE = f"sqlite:///{DEFAULT_DIR / 'studies.db'}"
+FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
+
+
+class SurplusTrial(Exception):
+    """The study already has its trials: this one stops before doing anything."""
+
+
+# ---------------------------------------------------------------------------------- storage
+def resolve_storage_url(url: str | None) -> str:
+    url = url or os.environ.get("UAV_MARL_STORAGE") or DEFAULT_STORAGE
+    if url.startswith("sqlite:///"):
+        Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
+        return url
+    password = os.environ.get("UAV_MARL_DB_PASSWORD")
+    if password:
+        from sqlalchemy.engine import make_url
+
+        parsed = make_url(url)
+        if parsed.username and parsed.password is None:
+            url = parsed.set(password=password).render_as_string(hide_password=False)
+    return url
+
+
+def redact(url: str) -> str:
+    try:
+        from sqlalchemy.engine import make_url
+
+        return make_url(url).render_as_string(hide_password=True)
+    except Exception:  # not a URL SQLAlchemy can parse: print only its scheme
+        return url.split("://", 1)[0] + "://..."
+
+
+def open_storage(url: str, heartbeat: int = 30) -> optuna.storages.RDBStorage:
+    """An RDB storage with heartbeats and retry of stale trials; a clear error if it cannot open."""
+    engine_kwargs: dict[str, Any] = {}
+    if url.startswith("sqlite"):
+        engine_kwargs["connect_args"] = {"timeout": 60}
+    else:
+        engine_kwargs["pool_pre_ping"] = True
+    try:
+        return optuna.storages.RDBStorage(
+            url,
+            engine_kwargs=engine_kwargs,
+            heartbeat_interval=heartbeat,
+            grace_period=2 * heartbeat,
+            heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=3),
+        )
+    except Exception as exc:  # SQLAlchemy / driver errors: name the (redacted) URL, not the secret
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise UsageError(f"cannot open storage {redact(url)}: {type(exc).__name__}: {redact_text(detail, url)}") from None
+
+
+def redact_text(text: str, url: str) -> str:
+    try:
+        from sqlalchemy.engine import make_url
+
+        password = make_url(url).password
+    except Exception:
+        password = None
+    return text.replace(password, "***") if password else text
+
+
+# ---------------------------------------------------------------------------------- objective
+class Objective:
+    def __init__(self, method: str, scenario: str, uavs: list[int], episodes: int, metric: str, pareto: bool,
+                 n_trials: int, timesteps: int, eval_every: int, out_dir: Path):
+        self.method, self.scenario, self.uavs, self.episodes = method, scenario, uavs, episodes
+        self.metric, self.pareto, self.n_trials = metric, pareto, n_trials
+        self.timesteps, self.eval_every, self.out_dir = timesteps, eval_every, out_dir
+
+    def _guard(self, trial: optuna.Trial) -> None:
+        """Stop a trial that would take the study past ``n_trials``."""
+        earlier = trial.study.get_trials(deepcopy=False, states=FINISHED + (TrialState.RUNNING,))
+        if sum(t.number < trial.number for t in earlier) >= self.n_trials:
+            trial.set_user_attr("surplus", True)
+            raise SurplusTrial(f"trial {trial.number}: the study has its {self.n_trials} trials")
+
+    def evaluate(self, params: dict[str, Any], predictor=None) -> dict[str, float]:
+        rows = []
+        for n in self.uavs:
+            for k in range(self.episodes):
+                task = EpisodeTask(self.method, self.scenario, n, SEED_BASE + k, params)
+                rows.append(run_episode(task, predictor))
+        return {
+            "observation_rate": float(np.mean([r["observation_rate"] for r in rows])),
+            "exploration_rate": float(np.mean([r["exploration_rate"] for r in rows])),
+            "episode_reward": float(np.mean([r["mean_uav_return"] for r in rows])),
+        }
+
+    def value(self, m: dict[str, float]):
+        if self.pareto:
+            return m["observation_rate"], m["exploration_rate"]
+        if self.metric == "sum":
+            return m["observation_rate"] + m["exploration_rate"]
+        return m[self.metric]
+
+    def __call__(self, trial: optuna.Trial):
+        self._guard(trial)
+        params = SAMPLERS[self.method](trial)
+        if self.method in LEARNED_METHODS:
+            predictor = self._train(trial, params)
+            metrics = self.evaluate(None, predictor)
+        else:
+            metrics = self.evaluate(params)
+        for key, v in metrics.items():
+            trial.set_user_attr(key, v)
+        return self.value(metrics)
+
+    def _train(self, trial: optuna.Trial, params: dict[str, Any]):
+        from uav_marl.learning import ModelPredictor, RunSpec, train
+
+        spec = RunSpec(self.method, "train", seed=trial.number, timesteps=self.timesteps,
+                       out=str(self.out_dir / "runs" / f"trial_{trial.number:04d}"), params=params,
+                       eval_every=self.eval_every, eval_episodes=3, final_eval_episodes=1,
+                       checkpoint_every=self.eval_every)
+
+        def report(env_steps: int, m: dict[str, float]) -> None:
+            if self.pareto or env_steps == 0:
+                return  # Optuna prunes single-objective studies only
+            trial.report(float(self.value(m)), env_steps)
+            if trial.should_prune():
+                raise optuna.TrialPruned(f"pruned at {env_steps} env steps")
+
+        try:
+            train(spec, resume=True, progress=False, on_evaluation=report, threads=1)
+        except FloatingPointError as exc:  # NaN loss: prune instead of crashing the study
+            raise optuna.TrialPruned(str(exc)) from exc
+        return ModelPredictor.load(spec.directory / "model.zip", self.method)
+
+
+# ---------------------------------------------------------------------------------- workers
+def create_study(storage, name: str, pareto: bool) -> optuna.Study:
+    directions = ["maximize", "maximize"] if pareto else ["maximize"]
+    pruner = optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1)
+    try:
+        study = optuna.create_study(storage=storage, study_name=name, directions=directions, pruner=pruner,
+                                    sampler=optuna.samplers.TPESampler(seed=None), load_if_exists=True)
+    except ValueError as exc:
+        raise UsageError(f"study {name!r}: {exc}") from None
+    if len(study.directions) != len(directions):
+        kind = "two-objective (--pareto)" if len(study.directions) == 2 else "single-objective"
+        raise UsageError(f"study {name!r} exists as a {kind} study; use the same mode or another --study-name")
+    return study
+
+
+def count(study: optuna.Study) -> tuple[int, int]:
+    trials = study.get_trials(deepcopy=False)
+    done = sum(t.state in FINISHED for t in trials)
+    busy = sum(t.state in (TrialState.RUNNING, TrialState.WAITING) for t in trials)
+    return done, busy
+
+
+def worker(url: str, name: str, objective: Objective, heartbeat: int, show_progress: bool = False) -> int:
+    """Run trials until the study has ``objective.n_trials`` finished ones; returns trials run here."""
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = open_storage(url, heartbeat)
+    study = create_study(storage, name, objective.pareto)
+    ran = 0
+    bar = None
+    if show_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=objective.n_trials, initial=count(study)[0], desc=f"tune {name}", unit="trial")
+    try:
+        while True:
+            optuna.storages.fail_stale_trials(study)
+            done, busy = count(study)
+            if bar is not None:
+                bar.n = min(done, objective.n_trials)
+                bar.refresh()
+            if done >= objective.n_trials:
+                return ran
+            if done + busy >= objective.n_trials:
+                time.sleep(min(heartbeat, 5))  # the others may finish, or die and be retried
+                continue
+            study.optimize(objective, n_trials=1, catch=(SurplusTrial,), gc_after_trial=True)
+            ran += 1
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _worker_process(args) -> int:
+    return worker(*args)
+
+
+# ---------------------------------------------------------------------------------- outputs
+def export(study: optuna.Study, method: str, metric: str, pareto: bool, out_dir: Path) -> dict[str, Any]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    value_attr = "values" if pareto else "value"
+    df = study.trials_dataframe(attrs=("number", value_attr, "params", "state", "user_attrs", "duration"))
+    if "user_attrs_surplus" in df.columns:
+        df = df[df["user_attrs_surplus"] != True]  # noqa: E712  (NaN for real trials)
+    write_atomic(out_dir / "trials.csv", df.to_csv(index=False))
+    complete = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))]
+    if not complete:
+        raise UsageError(f"study {study.study_name!r} has no complete trial yet")
+    if pareto:
+        front = study.best_trials
+        best = max(front, key=lambda t: sum(t.values))
+        rows = [{"number": t.number, "observation_rate": t.values[0], "exploration_rate": t.values[1],
+                 **params_of(t, method)} for t in front]
+        import pandas as pd
+
+        write_atomic(out_dir / "pareto_front.csv", pd.DataFrame(rows).to_csv(index=False))
+        value: Any = list(best.values)
+    else:
+        best = study.best_trial
+        value = best.value
+    result = {"method": method, "study": study.study_name, "metric": "pareto" if pareto else metric,
+              "value": value, "trial": best.number, "params": params_of(best, method),
+              "metrics": {k: best.user_attrs.get(k) for k in ("observation_rate", "exploration_rate", "episode_reward")}}
+    write_atomic(out_dir / "best_params.json", json.dumps(result, indent=2))
+    _plots(study, pareto, out_dir)
+    return result
+
+
+def _plots(study: optuna.Study, pareto: bool, out_dir: Path) -> None:
+    import warnings
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from optuna.visualization import matplotlib as ovm
+
+    plots = {"history.png": lambda: ovm.plot_optimization_history(
+        study, target=(lambda t: t.values[0]) if pareto else None,
+        target_name="observation rate" if pareto else "objective")}
+    if pareto:
+        plots["pareto_front.png"] = lambda: ovm.plot_pareto_front(study, target_names=["observation rate", "exploration rate"])
+    if len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))) >= 2 and study.best_trials[0].params:
+        plots["importance.png"] = lambda: ovm.plot_param_importances(
+            study, target=(lambda t: t.values[0]) if pareto else None)
+    for name, make in plots.items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                ax = make()
+            except (ValueError, RuntimeError, ZeroDivisionError) as exc:  # e.g. no variance to explain
+                print(f"skipped {name}: {exc}")
+                continue
+        fig = ax.figure if hasattr(ax, "figure") else ax.flat[0].figure
+        fig.set_size_inches(7, 4.5)
+        fig.tight_layout()
+        tmp = out_dir / f".{name}.tmp.png"
+        fig.savefig(tmp, dpi=100)
+        plt.close(fig)
+        tmp.replace(out_dir / name)
+
+
+# ---------------------------------------------------------------------------------- command
+def _tune(args) -> None:
+    if args.method not in METHODS:
+        raise UsageError(f"unknown method {args.method!r}; choose from {', '.join(METHODS)}")
+    if args.scenario not in SCENARIOS:
+        raise UsageError(f"unknown scenario {args.scenario!r}; choose from {', '.join(SCENARIOS)}")
+    if args.metric not in METRICS:
+        raise UsageError(f"unknown metric {args.metric!r}; choose from {', '.join(METRICS)}")
+    if args.trials < 1 or args.jobs < 1 or args.episodes < 1 or any(u < 1 for u in args.uavs):
+        raise UsageError("--trials, --jobs, --episodes and every --uavs must be >= 1")
+    name = args.study_name or f"{args.method}__{args.scenario}__{'pareto' if args.pareto else args.metric}"
+    url = resolve_storage_url(args.storage)
+    storage = open_storage(url, args.heartbeat)  # fails here, before any trial, if it cannot open
+    study = create_study(storage, name, args.pareto)
+    out_dir = Path(args.out or DEFAULT_DIR / name)
+    objective = Objective(args.method, args.scenario, list(args.uavs), args.episodes, args.metric, args.pareto,
+                          args.trials, args.timesteps, args.eval_every, out_dir)
+    done, _ = count(study)
+    print(f"study {name} on {redact(url)}: {done} of {args.trials} trials finished")
+    if args.jobs == 1:
+        worker(url, name, objective, args.heartbeat, show_progress=True)
+    else:
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            futures = [pool.submit(_worker_process, (url, name, objective, args.heartbeat, i == 0))
+                       for i in range(args.jobs)]
+            for f in futures:
+                f.result()
+    result = export(study, args.method, args.metric, args.pareto, out_dir)
+    print(f"best trial {result['trial']}: {result['metric']} = {result['value']}; params {json.dumps(result['params'])}")
+    print(f"wrote {out_dir / 'trials.csv'}, {out_dir / 'best_params.json'} and plots")
+
+
+def add_commands(sub) -> None:
+    t = sub.add_parser("tune", help="Optuna tuning of any method through the evaluation harness")
+    t.add_argument("--method", required=True, help=f"one of {', '.join(METHODS)}")
+    t.add_argument("--trials", type=int, default=50, help="finished trials the study ends with, in all")
+    t.add_argument("--jobs", type=int, default=1, help="worker processes on this machine")
+    t.add_argument("--storage", default=None, help="Optuna storage URL (default: SQLite under results/tuning/)")
+    t.add_argument("--study-name", default=None)
+    t.add_argument("--scenario", default="20x20", help="scenario each trial is evaluated on")
+    t.add_argument("--uavs", type=int, nargs="+", default=[4, 8], help="UAV counts each trial is evaluated on")
+    t.add_argument("--episodes", type=int, default=5, help="episodes per UAV count (seeds SEED_BASE + k)")
+    t.add_argument("--metric", default="sum", help=f"one of {', '.join(METRICS)}")
+    t.add_argument("--pareto", action="store_true", help="two objectives: observation and exploration rate")
+    t.add_argument("--timesteps", type=int, default=20_000, help="training budget per trial (learned methods)")
+    t.add_argument("--eval-every", type=int, default=5_000, help="env steps between pruning reports")
+    t.add_argument("--heartbeat", type=int, default=30, help="seconds; a silent trial is retried after 2x")
+    t.add_argument("--out", default=None, help="default results/tuning/STUDY")
+    t.set_defaults(func=_tune)
