@@ -136,6 +136,11 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
 
     row = run_episode(EpisodeTask(algo, "30x30", 3, 7, overrides={"max_steps": 15}), predictor)
     assert row["steps"] == 15 and row["n_uavs"] == 3
+    # Sampled actions are seeded by the harness: the same episode twice.
+    task = EpisodeTask(algo, "train", 5, 3, deterministic=False, overrides={"max_steps": 15})
+    a, b = run_episode(task, predictor), run_episode(task, predictor)
+    assert (a["team_return"], a["exploration_rate"]) == (b["team_return"], b["exploration_rate"])
+    assert {"stochastic_observation_rate", "observation_rate"} <= set(final)
 
 
 def test_same_seed_same_first_update():

@@ -333,6 +333,40 @@ def _tune(args) -> None:
     result = export(study, args.method, args.metric, args.pareto, out_dir)
     print(f"best trial {result['trial']}: {result['metric']} = {result['value']}; params {json.dumps(result['params'])}")
     print(f"wrote {out_dir / 'trials.csv'}, {out_dir / 'best_params.json'} and plots")
+    if args.heldout:
+        table = heldout_comparison(args.method, result["params"], args.scenario, list(args.uavs), args.heldout,
+                                   out_dir, jobs=args.jobs)
+        print(table.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+
+
+#: Held-out episode seeds: disjoint from the tuning/benchmark seeds (SEED_BASE + k).
+HELDOUT_SEED_BASE = 30_000
+
+
+def heldout_comparison(method: str, params: dict[str, Any], scenario: str, uavs: list[int], episodes: int,
+                       out_dir: Path, jobs: int = 1):
+    """Defaults vs tuned parameters on held-out seeds, paired by episode: ``heldout.csv`` (rows)
+    and ``heldout_summary.csv`` (means and the paired difference with a 95% bootstrap interval)."""
+    import pandas as pd
+
+    from uav_marl.evaluation import bootstrap_ci, params_tag, read_rows, run_tasks
+
+    tasks = [EpisodeTask(method, scenario, n, HELDOUT_SEED_BASE + k, p)
+             for p in (None, params) for n in uavs for k in range(episodes)]
+    run_tasks(tasks, out_dir / "heldout.csv", jobs=jobs, desc="held-out episodes")
+    df = read_rows(out_dir / "heldout.csv")
+    default, tuned = df[df.params == "default"], df[df.params == params_tag(params)]
+    paired = default.merge(tuned, on=["n_uavs", "seed"], suffixes=("_default", "_tuned"))
+    rows = []
+    for metric in ("observation_rate", "exploration_rate", "mean_uav_return"):
+        diff = (paired[f"{metric}_tuned"] - paired[f"{metric}_default"]).to_numpy()
+        lo, hi = bootstrap_ci(diff)
+        rows.append({"metric": metric, "episodes": len(diff), "default": paired[f"{metric}_default"].mean(),
+                     "tuned": paired[f"{metric}_tuned"].mean(), "difference": diff.mean(),
+                     "ci_low": lo, "ci_high": hi})
+    table = pd.DataFrame(rows)
+    write_atomic(out_dir / "heldout_summary.csv", table.to_csv(index=False, float_format="%.6g"))
+    return table
 
 
 def add_commands(sub) -> None:
@@ -351,4 +385,6 @@ def add_commands(sub) -> None:
     t.add_argument("--eval-every", type=int, default=5_000, help="env steps between pruning reports")
     t.add_argument("--heartbeat", type=int, default=30, help="seconds; a silent trial is retried after 2x")
     t.add_argument("--out", default=None, help="default results/tuning/STUDY")
+    t.add_argument("--heldout", type=int, default=0, metavar="EPISODES",
+                   help="then compare defaults and best parameters on EPISODES held-out seeds per UAV count")
     t.set_defaults(func=_tune)

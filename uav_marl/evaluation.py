@@ -15,6 +15,7 @@ interrupted run resumes. Aggregates are computed from the rows (``summarize``), 
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import json
 import os
@@ -62,6 +63,19 @@ def params_tag(params: dict[str, Any] | None) -> str:
         return "default"
     text = json.dumps(params, sort_keys=True, default=str)
     return hashlib.sha1(text.encode()).hexdigest()[:10]
+
+
+def model_tag(path: Path) -> str:
+    """``model-`` and a short hash of the model file: a retrained model gets new rows."""
+    if not path.exists():
+        return "model-missing"
+    stat = path.stat()
+    return _file_hash(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=32)
+def _file_hash(path: str, mtime_ns: int, size: int) -> str:
+    return "model-" + hashlib.sha1(Path(path).read_bytes()).hexdigest()[:10]
 
 
 def default_model_path(method: str) -> Path:
@@ -112,8 +126,15 @@ class EpisodeTask:
     overrides: dict[str, Any] = field(default_factory=dict)
 
     @property
+    def tag(self) -> str:
+        """The ``params`` column: the parameter tag, or for a learned method its model's hash."""
+        if self.method in LEARNED_METHODS:
+            return model_tag(Path(self.model) if self.model else default_model_path(self.method))
+        return params_tag(self.params)
+
+    @property
     def key(self) -> tuple[str, ...]:
-        return (self.method, params_tag(self.params), self.scenario, str(self.n_uavs), str(self.seed))
+        return (self.method, self.tag, self.scenario, str(self.n_uavs), str(self.seed))
 
     def config(self) -> ScenarioConfig:
         config = get_scenario(self.scenario, self.n_uavs)
@@ -144,7 +165,7 @@ def run_episode(task: EpisodeTask, predictor=None, config: ScenarioConfig | None
     m = env.metrics()
     return {
         "method": task.method,
-        "params": params_tag(task.params),
+        "params": task.tag,
         "scenario": task.scenario,
         "width": config.width,
         "height": config.height,
@@ -193,6 +214,12 @@ def read_rows(path: str | Path):
     if missing:
         raise HarnessError(f"{path} is not an episodes file (missing columns {sorted(missing)})")
     return df
+
+
+def rows_of(tasks: Sequence[EpisodeTask], df):
+    """The rows of ``df`` that belong to ``tasks`` (a file may hold other runs' rows too)."""
+    keys = {t.key for t in tasks}
+    return df[[tuple(str(v) for v in r) in keys for r in df[list(KEY_FIELDS)].itertuples(index=False)]]
 
 
 def existing_keys(path: str | Path) -> set[tuple[str, ...]]:
@@ -332,7 +359,7 @@ def plot_fig7(summary, path: str | Path, scales: Sequence[str] = PAPER_SCALES) -
             ax = axes[row, col]
             for (method, params), g in sub.groupby(["method", "params"], sort=False):
                 g = g.sort_values("n_uavs")
-                label = method if params == "default" else f"{method} ({params})"
+                label = method if params == "default" or params.startswith("model-") else f"{method} ({params})"
                 ax.plot(g["n_uavs"], g[f"{metric}_mean"], marker="o", label=label)
                 ax.fill_between(g["n_uavs"], g[f"{metric}_ci_low"], g[f"{metric}_ci_high"], alpha=0.2)
             cfg = SCENARIOS[scale]
@@ -416,10 +443,7 @@ def _evaluate(args) -> None:
         for k in range(args.episodes)
     ]
     run_tasks(tasks, args.out, jobs=args.jobs, desc=f"evaluate {args.method}")
-    df = read_rows(args.out)
-    keys = {t.key for t in tasks}
-    mine = df[[tuple(str(v) for v in r) in keys for r in df[list(KEY_FIELDS)].itertuples(index=False)]]
-    summary = summarize(mine)
+    summary = summarize(rows_of(tasks, read_rows(args.out)))
     cols = ["method", "scenario", "n_uavs", "episodes", "observation_rate_mean", "exploration_rate_mean",
             "observation_rate_std_mean", "mean_uav_return_mean"]
     print(summary[cols].to_string(index=False, float_format=lambda v: f"{v:.4f}"))
@@ -453,10 +477,7 @@ def _benchmark(args) -> None:
     start = time.perf_counter()
     ran = run_tasks(tasks, episodes_csv, jobs=args.jobs, desc="benchmark")
     elapsed = time.perf_counter() - start
-    df = read_rows(episodes_csv)
-    keys = {t.key for t in tasks}
-    mine = df[[tuple(str(v) for v in r) in keys for r in df[list(KEY_FIELDS)].itertuples(index=False)]]
-    summary = summarize(mine)
+    summary = summarize(rows_of(tasks, read_rows(episodes_csv)))
     write_atomic(out_dir / "summary.csv", summary.to_csv(index=False, float_format="%.6g"))
     plot = plot_fig7(summary, out_dir / "fig7.png", scales=args.scales)
     if ran:
@@ -468,9 +489,7 @@ def _benchmark(args) -> None:
 
 
 def add_commands(sub) -> None:
-    import os as _os
-
-    default_jobs = min(2, _os.cpu_count() or 1)
+    default_jobs = min(2, os.cpu_count() or 1)
     p = sub.add_parser("evaluate", help="run one method on a scenario for several UAV counts")
     p.add_argument("--method", required=True, help=f"one of {', '.join(METHODS)}")
     p.add_argument("--scenario", default="20x20", help=f"one of {', '.join(SCENARIOS)}")

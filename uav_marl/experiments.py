@@ -44,13 +44,23 @@ def collect_curves(specs: list[RunSpec]):
 
 
 def collect_finals(specs: list[RunSpec]):
+    """Final evaluations of the finished runs (adding the sampled-action one where a run predates it)."""
     import pandas as pd
+
+    from uav_marl.evaluation import write_atomic
+    from uav_marl.learning import ModelPredictor, final_evaluation
 
     rows = []
     for spec in specs:
         path = spec.directory / "final_eval.json"
-        if path.exists():
-            rows.append({"algo": spec.algo, "seed": spec.seed, **json.loads(path.read_text())})
+        if not path.exists():
+            continue
+        final = json.loads(path.read_text())
+        if "stochastic_observation_rate" not in final:
+            model = ModelPredictor.load(spec.directory / "model.zip", spec.algo).model
+            final = final_evaluation(model, spec.algo, spec.config(), spec.final_eval_episodes)
+            write_atomic(path, json.dumps(final, indent=2))
+        rows.append({"algo": spec.algo, "seed": spec.seed, **final})
     return pd.DataFrame(rows)
 
 
@@ -129,7 +139,8 @@ def _convergence(args) -> None:
     finals = collect_finals(specs)
     write_atomic(out / "curves.csv", curves.to_csv(index=False, float_format="%.6g"))
     write_atomic(out / "final_eval.csv", finals.to_csv(index=False, float_format="%.6g"))
-    summary = finals.groupby("algo")[["episode_reward", "observation_rate", "exploration_rate"]].agg(["mean", "std", "count"])
+    metrics = ["episode_reward", "observation_rate", "exploration_rate"]
+    summary = finals.groupby("algo")[metrics + [f"stochastic_{m}" for m in metrics]].agg(["mean", "std", "count"])
     summary.columns = [f"{m}_{s}" for m, s in summary.columns]
     write_atomic(out / "summary.csv", summary.reset_index().to_csv(index=False, float_format="%.6g"))
     plot = plot_fig4(curves, out / "fig4.png")

@@ -178,7 +178,13 @@ class ModelPredictor:
         return cls(Algo.load(path, device="cpu"), algo)
 
     def reset(self, config: ScenarioConfig, seed=None) -> None:
+        """New episode; ``seed`` (int or SeedSequence) seeds torch's sampling for stochastic actions."""
+        import torch
+
         self.config = config
+        if seed is not None:
+            entropy = seed.generate_state(1)[0] if isinstance(seed, np.random.SeedSequence) else seed
+            torch.manual_seed(int(entropy))
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         k = observation
@@ -209,11 +215,17 @@ def evaluate_model(model, algo: str, config: ScenarioConfig, seeds, deterministi
     """Mean episode reward per UAV, observation and exploration rate over ``seeds``."""
     from uav_marl.evaluation import EpisodeTask, run_episode
 
+    import torch
+
     predictor = ModelPredictor(model, algo)
     rows = []
-    for seed in seeds:
-        task = EpisodeTask(algo, "train", config.n_uavs, int(seed), deterministic=deterministic)
-        rows.append(run_episode(task, predictor, config=config))
+    rng_state = torch.get_rng_state()  # evaluation seeds its own sampling; training's is untouched
+    try:
+        for seed in seeds:
+            task = EpisodeTask(algo, "train", config.n_uavs, int(seed), deterministic=deterministic)
+            rows.append(run_episode(task, predictor, config=config))
+    finally:
+        torch.set_rng_state(rng_state)
     return {
         "episode_reward": float(np.mean([r["mean_uav_return"] for r in rows])),
         "observation_rate": float(np.mean([r["observation_rate"] for r in rows])),
@@ -392,12 +404,21 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
                         progress_bar=False)
     finally:
         bar.close()
-    final = evaluate_model(model, spec.algo, config, [EVAL_SEED_BASE + 1000 + k for k in range(spec.final_eval_episodes)])
+    final = final_evaluation(model, spec.algo, config, spec.final_eval_episodes)
     model.save(run_dir / ".model.tmp.zip")
     (run_dir / ".model.tmp.zip").replace(final_path)
     (run_dir / "model.json").write_text(json.dumps({"algo": spec.algo, "scenario": spec.scenario, "seed": spec.seed}))
     (run_dir / "final_eval.json").write_text(json.dumps(final, indent=2))
     venv.close()
+    return final
+
+
+def final_evaluation(model, algo: str, config: ScenarioConfig, episodes: int) -> dict[str, float]:
+    """Deterministic actions (the headline numbers) and, beside them, sampled actions."""
+    seeds = [EVAL_SEED_BASE + 1000 + k for k in range(episodes)]
+    final = evaluate_model(model, algo, config, seeds, deterministic=True)
+    sampled = evaluate_model(model, algo, config, seeds, deterministic=False)
+    final.update({f"stochastic_{k}": v for k, v in sampled.items()})
     return final
 
 
