@@ -104,13 +104,16 @@ def _convergence(args) -> None:
             raise UsageError(f"unknown algorithm {algo!r}; choose from {', '.join(ALGORITHMS)}")
     if args.jobs < 1 or args.timesteps < 1 or not args.seeds:
         raise UsageError("--jobs and --timesteps must be >= 1 and --seeds non-empty")
+    from uav_marl.evaluation import load_params_file
+
+    params = load_params_file(args.params, args.algos) if args.params else {}
     for algo in args.algos:
-        check_train_params(algo, {})
+        check_train_params(algo, params.get(algo, {}))
     out = Path(args.out)
     runs_dir = out / "runs"
     algos = sorted(args.algos, key=ORDER.index)
-    specs = [RunSpec(a, "train", s, args.timesteps, str(runs_dir), eval_every=args.eval_every,
-                     eval_episodes=args.eval_episodes, checkpoint_every=args.eval_every)
+    specs = [RunSpec(a, "train", s, args.timesteps, str(runs_dir), params=dict(params.get(a, {})),
+                     eval_every=args.eval_every, eval_episodes=args.eval_episodes, checkpoint_every=args.eval_every)
              for a in algos for s in args.seeds]
     todo = [s for s in specs if not (s.directory / "model.zip").exists()]
     start = time.perf_counter()
@@ -158,5 +161,6 @@ def add_commands(sub) -> None:
     c.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
     c.add_argument("--eval-episodes", type=int, default=5)
     c.add_argument("--jobs", type=int, default=2)
+    c.add_argument("--params", default=None, help="JSON file {algo: {TrainParams field: value}}")
     c.add_argument("--out", default="results/convergence")
     c.set_defaults(func=_convergence)

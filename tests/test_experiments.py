@@ -1,0 +1,30 @@
+"""The Fig. 4 experiment command in miniature: runs, resume, tables and panels."""
+
+import json
+
+import pandas as pd
+
+from uav_marl.cli import main
+
+TINY = {"n_envs": 2, "n_steps": 8, "batch_size": 40, "n_epochs": 1, "features_dim": 16, "channels": 4,
+        "hidden": 8, "lstm_hidden": 8}
+
+
+def test_convergence_writes_curves_summary_and_panels(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "p.json").write_text(json.dumps({"ippo": TINY, "mappo": TINY}))
+    args = ["experiment", "convergence", "--algos", "ippo", "mappo", "--seeds", "0", "1", "--timesteps", "32",
+            "--eval-every", "16", "--eval-episodes", "1", "--jobs", "2", "--params", "p.json", "--out", "conv"]
+    assert main(args) == 0
+    out = tmp_path / "conv"
+    curves = pd.read_csv(out / "curves.csv")
+    assert set(curves.algo) == {"ippo", "mappo"} and set(curves.seed) == {0, 1}
+    assert {"env_steps", "agent_steps", "episode_reward", "observation_rate", "exploration_rate"} <= set(curves.columns)
+    summary = pd.read_csv(out / "summary.csv")
+    assert list(summary.algo) == ["ippo", "mappo"]
+    assert (summary["observation_rate_count"] == 2).all()
+    assert (out / "fig4.png").stat().st_size > 10_000
+    assert json.loads((out / "timing.json").read_text())["runs"] == 4
+    capsys.readouterr()
+    assert main(args) == 0  # everything finished: nothing is rerun
+    assert "running" not in capsys.readouterr().out
