@@ -17,7 +17,6 @@ import argparse
 import platform
 import time
 
-import numpy as np
 import torch
 
 from uav_marl import get_scenario

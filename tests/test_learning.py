@@ -181,3 +181,14 @@ def test_bad_train_params_named():
         check_train_params("ppo", {"lr": 1})
     with pytest.raises(ValueError, match="gamma"):
         check_train_params("ippo", {"gamma": 1.5})
+
+
+def test_nan_loss_stops_training_with_floating_point_error(tmp_path, monkeypatch):
+    from stable_baselines3 import PPO
+
+    monkeypatch.setattr(PPO, "train", lambda self: self.logger.record("train/loss", float("nan")))
+    spec = RunSpec("ippo", "train", seed=0, timesteps=64, out=str(tmp_path), params=dict(TINY),
+                   eval_every=1000, eval_episodes=1, final_eval_episodes=1, checkpoint_every=1000,
+                   overrides=dict(max_steps=10))
+    with pytest.raises(FloatingPointError, match="nan"):
+        train(spec, progress=False)

@@ -57,7 +57,7 @@ def test_unavailable_action_stays_and_bad_action_raises():
     env.world.masks = env.world._mask_table[5, 3][None]
     env.step({"uav_0": 1})  # N would leave the grid
     assert env.uav_positions.tolist() == [[5, 3]]
-    for bad in (9, -1, 2.5):
+    for bad in (9, -1, 2.5, None, "up"):
         with pytest.raises(ValueError, match="0..8"):
             env.step({"uav_0": bad})
     with pytest.raises(ValueError, match="unknown agent"):

@@ -197,11 +197,13 @@ def create_study(storage, name: str, pareto: bool) -> optuna.Study:
     return study
 
 
-def count(study: optuna.Study) -> tuple[int, int]:
+def count(study: optuna.Study) -> tuple[int, int, int]:
+    """Finished, running and waiting (e.g. re-queued) trials."""
     trials = study.get_trials(deepcopy=False)
     done = sum(t.state in FINISHED for t in trials)
-    busy = sum(t.state in (TrialState.RUNNING, TrialState.WAITING) for t in trials)
-    return done, busy
+    running = sum(t.state == TrialState.RUNNING for t in trials)
+    waiting = sum(t.state == TrialState.WAITING for t in trials)
+    return done, running, waiting
 
 
 def worker(url: str, name: str, objective: Objective, heartbeat: int, show_progress: bool = False) -> int:
@@ -218,15 +220,16 @@ def worker(url: str, name: str, objective: Objective, heartbeat: int, show_progr
     try:
         while True:
             optuna.storages.fail_stale_trials(study)
-            done, busy = count(study)
+            done, running, waiting = count(study)
             if bar is not None:
                 bar.n = min(done, objective.n_trials)
                 bar.refresh()
             if done >= objective.n_trials:
                 return ran
-            if done + busy >= objective.n_trials:
+            if done + running >= objective.n_trials and not waiting:
                 time.sleep(min(heartbeat, 5))  # the others may finish, or die and be retried
                 continue
+            # optimize() runs a waiting (re-queued) trial first, else asks for a new one.
             study.optimize(objective, n_trials=1, catch=(SurplusTrial,), gc_after_trial=True)
             ran += 1
     finally:
@@ -320,8 +323,8 @@ def _tune(args) -> None:
     out_dir = Path(args.out or DEFAULT_DIR / name)
     objective = Objective(args.method, args.scenario, list(args.uavs), args.episodes, args.metric, args.pareto,
                           args.trials, args.timesteps, args.eval_every, out_dir)
-    done, _ = count(study)
-    print(f"study {name} on {redact(url)}: {done} of {args.trials} trials finished")
+    done = count(study)[0]
+    print(f"study {name} on {redact(url)}: {done} of {args.trials} trials finished", flush=True)
     if args.jobs == 1:
         worker(url, name, objective, args.heartbeat, show_progress=True)
     else:

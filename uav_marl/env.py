@@ -117,7 +117,10 @@ class UavSearchTrackEnv(ParallelEnv):
         for agent, action in actions.items():
             if agent not in self.agent_name_mapping:
                 raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
-            value = int(action)
+            try:
+                value = int(action)
+            except (TypeError, ValueError):
+                value = -1
             if value != action or not 0 <= value < N_ACTIONS:
                 raise ValueError(f"action of {agent} must be an integer in 0..8, got {action!r}")
             act[self.agent_name_mapping[agent]] = value

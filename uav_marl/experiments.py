@@ -14,7 +14,6 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from uav_marl.errors import UsageError
 from uav_marl.learning import ALGORITHMS, RunSpec, check_train_params, train

@@ -285,9 +285,6 @@ def _callbacks(spec: RunSpec, config: ScenarioConfig, params: TrainParams, start
             bar.n = min(env_steps, spec.timesteps)
             bar.set_postfix(agent_steps=self.num_timesteps, refresh=False)
             bar.refresh()
-            loss = self.model.logger.name_to_value.get("train/loss")
-            if loss is not None and not math.isfinite(loss):
-                raise FloatingPointError(f"training loss became {loss} at {env_steps} env steps")
             if env_steps >= self.next_eval:
                 self.next_eval += spec.eval_every
                 self.evaluate(env_steps)
@@ -295,6 +292,12 @@ def _callbacks(spec: RunSpec, config: ScenarioConfig, params: TrainParams, start
                 self.next_ckpt += spec.checkpoint_every
                 save_checkpoint(self.model, ckpt_dir, env_steps)
             return True
+
+        def _on_rollout_start(self) -> None:
+            # After each update and before the next forward pass (a NaN policy would crash it).
+            loss = self.model.logger.name_to_value.get("train/loss")
+            if loss is not None and not math.isfinite(loss):
+                raise FloatingPointError(f"training loss became {loss} at {self.num_timesteps // n_uavs} env steps")
 
         def evaluate(self, env_steps: int) -> dict[str, float]:
             m = evaluate_model(self.model, spec.algo, config, eval_seeds)

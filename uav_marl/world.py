@@ -58,7 +58,6 @@ class World:
         self.shape = (c.width, c.height)
         self.offsets = disc_offsets(c.sensing_radius)
         half = c.obs_size // 2
-        self._half = half
         # For every grid cell, the flat indices of its observation window (clipped to the grid)
         # and which of them lie inside: observations are then three gathers, cost n x L_o^2.
         o = np.arange(-half, half + 1)
