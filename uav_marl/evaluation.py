@@ -417,11 +417,11 @@ def check_method_params(method: str, params: dict[str, Any]) -> None:
         check_train_params(method, params)
 
 
-def _check_common(args, methods: Sequence[str]) -> None:
+def _check_common(args, methods: Sequence[str], scenarios: Sequence[str]) -> None:
     for m in methods:
         if m not in METHODS:
             raise UsageError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
-    for s in getattr(args, "scenarios", None) or [args.scenario]:
+    for s in scenarios:
         if s not in SCENARIOS:
             raise UsageError(f"unknown scenario {s!r}; choose from {', '.join(SCENARIOS)}")
     if args.uavs is not None and any(u < 1 for u in args.uavs):
@@ -433,7 +433,7 @@ def _check_common(args, methods: Sequence[str]) -> None:
 
 
 def _evaluate(args) -> None:
-    _check_common(args, [args.method])
+    _check_common(args, [args.method], [args.scenario])
     params = load_params_file(args.params, [args.method]).get(args.method)
     make_predictor(args.method, params, args.model)  # fail early: missing model, bad params
     uavs = args.uavs or [SCENARIOS[args.scenario].n_uavs]
@@ -462,9 +462,7 @@ def benchmark_tasks(methods, scales, uavs, episodes, seed, params_by_method) -> 
 
 def _benchmark(args) -> None:
     methods = args.methods or available_methods()
-    args.scenario = PAPER_SCALES[0]
-    args.scenarios = args.scales
-    _check_common(args, methods)
+    _check_common(args, methods, args.scales)
     params = load_params_file(args.params, methods)
     for m in methods:
         make_predictor(m, params.get(m))  # fail early: missing model, bad params

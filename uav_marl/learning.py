@@ -107,8 +107,6 @@ def check_train_params(algo: str, params: dict[str, Any] | None) -> TrainParams:
 
 def build_model(algo: str, venv, params: TrainParams, seed: int | None = None, verbose: int = 0):
     """The SB3 algorithm object for ``algo`` on ``venv``."""
-    from stable_baselines3 import PPO
-
     from uav_marl.policies import (
         MaskedActorCriticPolicy,
         MaskedRecurrentActorCriticPolicy,
@@ -133,11 +131,20 @@ def build_model(algo: str, venv, params: TrainParams, seed: int | None = None, v
         vf_coef=p.vf_coef, max_grad_norm=p.max_grad_norm, seed=seed, verbose=verbose, device="cpu",
     )
     if algo in RECURRENT:
+        policy_kwargs.update(lstm_hidden_size=p.lstm_hidden, n_lstm_layers=1)
+        return algorithm_class(algo)(MaskedRecurrentActorCriticPolicy, venv, policy_kwargs=policy_kwargs, **common)
+    return algorithm_class(algo)(MaskedActorCriticPolicy, venv, policy_kwargs=policy_kwargs, **common)
+
+
+def algorithm_class(algo: str):
+    """SB3's ``PPO`` or sb3-contrib's ``RecurrentPPO``."""
+    if algo in RECURRENT:
         from sb3_contrib import RecurrentPPO
 
-        policy_kwargs.update(lstm_hidden_size=p.lstm_hidden, n_lstm_layers=1)
-        return RecurrentPPO(MaskedRecurrentActorCriticPolicy, venv, policy_kwargs=policy_kwargs, **common)
-    return PPO(MaskedActorCriticPolicy, venv, policy_kwargs=policy_kwargs, **common)
+        return RecurrentPPO
+    from stable_baselines3 import PPO
+
+    return PPO
 
 
 def make_training_env(config: ScenarioConfig, algo: str, params: TrainParams):
@@ -170,10 +177,7 @@ class ModelPredictor:
 
         path = Path(path)
         algo = algo or _algo_from_meta(path)
-        if algo in RECURRENT:
-            from sb3_contrib import RecurrentPPO as Algo
-        else:
-            from stable_baselines3 import PPO as Algo
+        Algo = algorithm_class(algo)
         torch.set_num_threads(min(torch.get_num_threads(), 2))
         return cls(Algo.load(path, device="cpu"), algo)
 
@@ -373,7 +377,7 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         return json.loads((run_dir / "final_eval.json").read_text())
     if checkpoint is not None:
         path, start_steps = checkpoint
-        Algo = type(build_model(spec.algo, venv, params, seed=spec.seed))
+        Algo = algorithm_class(spec.algo)
         norm = run_dir / "checkpoints" / f"vecnormalize_{start_steps:09d}.pkl"
         if isinstance(venv, VecNormalize) and norm.exists():
             venv = VecNormalize.load(norm, venv.venv)
