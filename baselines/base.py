@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from uav_marl.config import ScenarioConfig
-from uav_marl.env import TeamKnowledge
+from uav_marl.world import TeamKnowledge
 from uav_marl.world import MOVES
 
 #: Unit direction of each action (stay = 0 vector).

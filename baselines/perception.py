@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from uav_marl.env import TeamKnowledge
+from uav_marl.world import TeamKnowledge
 from uav_marl.world import MOVES, disc_offsets
 
 

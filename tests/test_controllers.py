@@ -7,7 +7,7 @@ import pytest
 
 import uav_marl
 from baselines import CONTROLLERS, make_controller
-from uav_marl.env import TeamKnowledge
+from uav_marl.world import TeamKnowledge
 from uav_marl.evaluation import EpisodeTask, run_episode
 
 NAMES = list(CONTROLLERS)

@@ -1,4 +1,5 @@
-"""Search spaces, one sampler per method, in a registry (the rl-baselines3-zoo way).
+"""Search spaces, one sampler per method (the rl-baselines3-zoo way); ``uav_marl.registry`` names
+each method's sampler.
 
 Each sampler maps an Optuna trial to the parameter dict of that method (``baselines`` Params for
 the heuristics, ``uav_marl.learning.TrainParams`` for the learned ones).
@@ -6,7 +7,7 @@ the heuristics, ``uav_marl.learning.TrainParams`` for the learned ones).
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any
 
 import optuna
 
@@ -73,20 +74,8 @@ def sample_random_params(trial: optuna.Trial) -> dict[str, Any]:
     return {}
 
 
-SAMPLERS: dict[str, Callable[[optuna.Trial], dict[str, Any]]] = {
-    "random": sample_random_params,
-    "acmommt": sample_acmommt_params,
-    "aco": sample_aco_params,
-    "lawnmower": sample_lawnmower_params,
-    "greedy": sample_greedy_params,
-    "ippo": sample_ppo_params,
-    "rippo": sample_ppo_params,
-    "mappo": sample_ppo_params,
-    "rmappo": sample_ppo_params,
-}
-
-
 def params_of(trial: optuna.trial.FrozenTrial, method: str) -> dict[str, Any]:
     """The method's parameter dict for a finished trial (re-derived through the sampler)."""
-    fixed = optuna.trial.FixedTrial(trial.params)
-    return SAMPLERS[method](fixed)
+    from uav_marl import registry
+
+    return registry.get(method).sample(optuna.trial.FixedTrial(trial.params))

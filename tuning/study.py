@@ -37,17 +37,19 @@ from optuna.trial import TrialState
 # Heartbeat retries and fail_stale_trials are stable in practice but flagged experimental.
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
 
-from tuning.samplers import SAMPLERS, params_of
+from tuning.samplers import params_of
+from uav_marl import registry
 from uav_marl.config import SCENARIOS
 from uav_marl.errors import UsageError
 from uav_marl.evaluation import (
-    LEARNED_METHODS,
-    METHODS,
+    DEFAULT_ACTION_MODE,
     SEED_BASE,
     EpisodeTask,
-    run_episode,
+    chunks,
+    run_chunk,
     write_atomic,
 )
+from uav_marl.rollout import ACTION_MODES
 
 METRICS = ("observation_rate", "exploration_rate", "episode_reward", "sum")
 DEFAULT_DIR = Path("results/tuning")
@@ -117,8 +119,11 @@ def redact_text(text: str, url: str) -> str:
 # ---------------------------------------------------------------------------------- objective
 class Objective:
     def __init__(self, method: str, scenario: str, uavs: list[int], episodes: int, metric: str, pareto: bool,
-                 n_trials: int, timesteps: int, eval_every: int, out_dir: Path):
+                 n_trials: int, timesteps: int, eval_every: int, out_dir: Path,
+                 action_mode: str = DEFAULT_ACTION_MODE):
         self.method, self.scenario, self.uavs, self.episodes = method, scenario, uavs, episodes
+        self.spec = registry.get(method)
+        self.action_mode = action_mode if self.spec.learned else None
         self.metric, self.pareto, self.n_trials = metric, pareto, n_trials
         self.timesteps, self.eval_every, self.out_dir = timesteps, eval_every, out_dir
 
@@ -130,11 +135,9 @@ class Objective:
             raise SurplusTrial(f"trial {trial.number}: the study has its {self.n_trials} trials")
 
     def evaluate(self, params: dict[str, Any], predictor=None) -> dict[str, float]:
-        rows = []
-        for n in self.uavs:
-            for k in range(self.episodes):
-                task = EpisodeTask(self.method, self.scenario, n, SEED_BASE + k, params)
-                rows.append(run_episode(task, predictor))
+        tasks = [EpisodeTask(self.method, self.scenario, n, SEED_BASE + k, params, action_mode=self.action_mode)
+                 for n in self.uavs for k in range(self.episodes)]
+        rows = [row for chunk in chunks(tasks) for row in run_chunk(chunk, predictor)]
         return {
             "observation_rate": float(np.mean([r["observation_rate"] for r in rows])),
             "exploration_rate": float(np.mean([r["exploration_rate"] for r in rows])),
@@ -150,8 +153,8 @@ class Objective:
 
     def __call__(self, trial: optuna.Trial):
         self._guard(trial)
-        params = SAMPLERS[self.method](trial)
-        if self.method in LEARNED_METHODS:
+        params = self.spec.sample(trial)
+        if self.spec.learned:
             predictor = self._train(trial, params)
             metrics = self.evaluate(None, predictor)
         else:
@@ -161,17 +164,18 @@ class Objective:
         return self.value(metrics)
 
     def _train(self, trial: optuna.Trial, params: dict[str, Any]):
-        from uav_marl.learning import ModelPredictor, RunSpec, train
+        from uav_marl.learning import RunSpec, train
+        from uav_marl.policies import load_policy
 
         spec = RunSpec(self.method, "train", seed=trial.number, timesteps=self.timesteps,
                        out=str(self.out_dir / "runs" / f"trial_{trial.number:04d}"), params=params,
                        eval_every=self.eval_every, eval_episodes=3, final_eval_episodes=1,
-                       checkpoint_every=self.eval_every)
+                       checkpoint_every=self.eval_every, eval_modes=(self.action_mode,))
 
-        def report(env_steps: int, m: dict[str, float]) -> None:
+        def report(env_steps: int, results: dict[str, dict[str, float]]) -> None:
             if self.pareto or env_steps == 0:
                 return  # Optuna prunes single-objective studies only
-            trial.report(float(self.value(m)), env_steps)
+            trial.report(float(self.value(results[self.action_mode])), env_steps)
             if trial.should_prune():
                 raise optuna.TrialPruned(f"pruned at {env_steps} env steps")
 
@@ -179,7 +183,7 @@ class Objective:
             train(spec, resume=True, progress=False, on_evaluation=report, threads=1)
         except FloatingPointError as exc:  # NaN loss: prune instead of crashing the study
             raise optuna.TrialPruned(str(exc)) from exc
-        return ModelPredictor.load(spec.directory / "model.zip", self.method)
+        return load_policy(spec.directory / "policy.json", expect_method=self.method)
 
 
 # ---------------------------------------------------------------------------------- workers
@@ -308,21 +312,18 @@ def _plots(study: optuna.Study, pareto: bool, out_dir: Path) -> None:
 
 # ---------------------------------------------------------------------------------- command
 def _tune(args) -> None:
-    if args.method not in METHODS:
-        raise UsageError(f"unknown method {args.method!r}; choose from {', '.join(METHODS)}")
-    if args.scenario not in SCENARIOS:
-        raise UsageError(f"unknown scenario {args.scenario!r}; choose from {', '.join(SCENARIOS)}")
-    if args.metric not in METRICS:
-        raise UsageError(f"unknown metric {args.metric!r}; choose from {', '.join(METRICS)}")
     if args.trials < 1 or args.jobs < 1 or args.episodes < 1 or any(u < 1 for u in args.uavs):
         raise UsageError("--trials, --jobs, --episodes and every --uavs must be >= 1")
+    if args.heldout and registry.get(args.method).learned:
+        raise UsageError("--heldout compares parameter sets of a heuristic; for a learned method train the "
+                         "best parameters with 'uav-marl train --params best_params.json' and evaluate them")
     name = args.study_name or f"{args.method}__{args.scenario}__{'pareto' if args.pareto else args.metric}"
     url = resolve_storage_url(args.storage)
     storage = open_storage(url, args.heartbeat)  # fails here, before any trial, if it cannot open
     study = create_study(storage, name, args.pareto)
     out_dir = Path(args.out or DEFAULT_DIR / name)
     objective = Objective(args.method, args.scenario, list(args.uavs), args.episodes, args.metric, args.pareto,
-                          args.trials, args.timesteps, args.eval_every, out_dir)
+                          args.trials, args.timesteps, args.eval_every, out_dir, args.action_mode)
     done = count(study)[0]
     print(f"study {name} on {redact(url)}: {done} of {args.trials} trials finished", flush=True)
     if args.jobs == 1:
@@ -374,15 +375,17 @@ def heldout_comparison(method: str, params: dict[str, Any], scenario: str, uavs:
 
 def add_commands(sub) -> None:
     t = sub.add_parser("tune", help="Optuna tuning of any method through the evaluation harness")
-    t.add_argument("--method", required=True, help=f"one of {', '.join(METHODS)}")
+    t.add_argument("--method", required=True, choices=registry.names())
     t.add_argument("--trials", type=int, default=50, help="finished trials the study ends with, in all")
     t.add_argument("--jobs", type=int, default=1, help="worker processes on this machine")
     t.add_argument("--storage", default=None, help="Optuna storage URL (default: SQLite under results/tuning/)")
     t.add_argument("--study-name", default=None)
-    t.add_argument("--scenario", default="20x20", help="scenario each trial is evaluated on")
+    t.add_argument("--scenario", default="20x20", choices=list(SCENARIOS), help="scenario each trial is evaluated on")
     t.add_argument("--uavs", type=int, nargs="+", default=[4, 8], help="UAV counts each trial is evaluated on")
     t.add_argument("--episodes", type=int, default=5, help="episodes per UAV count (seeds SEED_BASE + k)")
-    t.add_argument("--metric", default="sum", help=f"one of {', '.join(METRICS)}")
+    t.add_argument("--metric", default="sum", choices=METRICS, help="objective (sum = observation + exploration rate)")
+    t.add_argument("--action-mode", default=DEFAULT_ACTION_MODE, choices=ACTION_MODES,
+                   help="learned methods: how actions are picked when a trial is evaluated")
     t.add_argument("--pareto", action="store_true", help="two objectives: observation and exploration rate")
     t.add_argument("--timesteps", type=int, default=20_000, help="training budget per trial (learned methods)")
     t.add_argument("--eval-every", type=int, default=5_000, help="env steps between pruning reports")

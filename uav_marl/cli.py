@@ -20,49 +20,68 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_render(sub) -> None:
-    p = sub.add_parser("render", help="write an episode as an animated GIF (paper Fig. 5 style)")
-    p.add_argument("--policy", default="random", help="controller name (default: random)")
-    p.add_argument("--scenario", default="train")
+    from uav_marl import registry
+    from uav_marl.config import SCENARIOS
+    from uav_marl.rollout import ACTION_MODES
+
+    p = sub.add_parser("render", help="write an episode as an animated GIF (paper Fig. 5 style)",
+                       description="Write one episode as an animated GIF: the same episode as the harness's "
+                                   "CSV row for that method and seed.",
+                       epilog="example: uav-marl render --policy aco --seed 10003 --out episode.gif")
+    p.add_argument("--policy", default="random", choices=registry.names(), help="method")
+    p.add_argument("--model", default=None, help="learned methods: a policy .json or trusted SB3 .zip")
+    p.add_argument("--action-mode", default=None, choices=ACTION_MODES, help="learned methods")
+    p.add_argument("--scenario", default="train", choices=list(SCENARIOS))
     p.add_argument("--uavs", type=int, default=None, help="UAV count (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=None, help="frames to render (default: a whole episode)")
+    p.add_argument("--steps", type=int, default=None, help="steps to render (default: a whole episode)")
     p.add_argument("--agent", default=None, help="render one UAV's maps, e.g. uav_0 (default: team view)")
     p.add_argument("--fps", type=int, default=5)
-    p.add_argument("--out", default="episode.gif")
+    p.add_argument("--out", default="episode.gif", help="a .gif file")
     p.set_defaults(func=_render)
 
 
 def _render(args) -> None:
     from tqdm import tqdm
 
-    import uav_marl
-    from uav_marl.evaluation import make_predictor
+    from uav_marl.evaluation import EpisodeTask, cached_predictor
     from uav_marl.render import save_gif
+    from uav_marl.rollout import run_episodes
 
     config = _scenario(args.scenario, args.uavs)
-    predictor = make_predictor(args.policy)
-    env = uav_marl.parallel_env(config, render_mode="rgb_array", render_agent=args.agent)
-    env.reset(seed=args.seed)
-    predictor.reset(config, seed=args.seed)
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    if args.fps < 1:
+        raise UsageError(f"--fps must be >= 1, got {args.fps}")
+    if args.steps is not None and args.steps < 1:
+        raise UsageError(f"--steps must be >= 1, got {args.steps}")
+    if not str(args.out).lower().endswith(".gif"):
+        raise UsageError(f"--out must name a .gif file, got {args.out!r}")
+    agents = [f"uav_{i}" for i in range(config.n_uavs)]
+    if args.agent is not None and args.agent not in agents:
+        raise UsageError(f"--agent must be one of uav_0..uav_{config.n_uavs - 1}, got {args.agent!r}")
+    task = EpisodeTask(args.policy, args.scenario, config.n_uavs, args.seed, model=args.model,
+                       action_mode=args.action_mode)
+    predictor = cached_predictor(args.policy, None, args.model)
     steps = config.max_steps if args.steps is None else min(args.steps, config.max_steps)
-    frames = [env.render()]
-    state = None
-    for _ in tqdm(range(steps), desc=f"render {args.policy}", unit="step"):
-        actions, state = predictor.predict(env.knowledge(), state=state, deterministic=True)
-        env.step(dict(zip(env.agents, actions.tolist())))
+    frames = []
+    bar = tqdm(total=steps + 1, desc=f"render {args.policy}", unit="frame")
+
+    def grab(_, env):
         frames.append(env.render())
+        bar.update()
+
+    (result,) = run_episodes(predictor, config, [args.seed], method=args.policy, action_mode=task.mode,
+                             steps=steps, on_step=grab, render_mode="rgb_array", render_agent=args.agent)
+    bar.close()
     path = save_gif(frames, args.out, fps=args.fps)
-    env.close()
-    m = env.metrics()
-    print(f"wrote {path} ({len(frames)} frames): observation rate {m['observation_rate']:.3f}, "
-          f"exploration rate {m['exploration_rate']:.3f}")
+    print(f"wrote {path} ({len(frames)} frames): observation rate {result['observation_rate']:.3f}, "
+          f"exploration rate {result['exploration_rate']:.3f}")
 
 
 def _scenario(name: str, n_uavs: int | None):
-    from uav_marl.config import SCENARIOS, get_scenario
+    from uav_marl.config import get_scenario
 
-    if name not in SCENARIOS:
-        raise UsageError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
     if n_uavs is not None and n_uavs < 1:
         raise UsageError(f"--uavs must be >= 1, got {n_uavs}")
     return get_scenario(name, n_uavs)
@@ -86,9 +105,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from uav_marl.threads import limit_threads
+
+    limit_threads(getattr(args, "threads", None) or 1)
     try:
         args.func(args)
-    except UsageError as exc:
+    except (UsageError, ValueError, TypeError) as exc:  # the library's bad-input errors: one line
         print(f"uav-marl: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -5,7 +5,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -15,40 +14,9 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from uav_marl.belief import probability_from_log_odds
 from uav_marl.config import ScenarioConfig, make_config
-from uav_marl.world import N_ACTIONS, World
+from uav_marl.world import N_ACTIONS, TeamKnowledge, World, first_episode_entropy
 
 RENDER_MODES = ("human", "rgb_array")
-
-
-@dataclass(frozen=True)
-class TeamKnowledge:
-    """Every UAV's own knowledge at one step, stacked over UAVs (index ``i`` = ``uav_i``).
-
-    Attributes:
-        config: the scenario (known a priori: grid size, radii, sensor model, UAV count).
-        t: steps taken.
-        observations: ``(n, 3, L_o, L_o)`` local windows (the learned policies' input).
-        action_masks: ``(n, 9)`` int8, 1 = the move stays on the grid.
-        own_cells: ``(n, 2)`` each UAV's own cell ``(x, y)``.
-        neighbours: ``(n, n)`` bool, ``N_i,t`` (the UAVs ``i`` exchanged maps with this step).
-        probability: ``(n, W, H)`` fused target-probability maps ``P_i``.
-        search_status: ``(n, W, H)`` fused search-status maps ``E_i`` (step last sensed, 0 = never).
-        uav_locations: ``(n, W, H)`` fused UAV-location maps ``L_i``.
-    """
-
-    config: ScenarioConfig
-    t: int
-    observations: np.ndarray
-    action_masks: np.ndarray
-    own_cells: np.ndarray
-    neighbours: np.ndarray
-    probability: np.ndarray
-    search_status: np.ndarray
-    uav_locations: np.ndarray
-
-    @property
-    def n_uavs(self) -> int:
-        return self.config.n_uavs
 
 
 class UavSearchTrackEnv(ParallelEnv):
@@ -105,8 +73,7 @@ class UavSearchTrackEnv(ParallelEnv):
             self._seed_rng = np.random.default_rng()
         # Each reset draws its episode's entropy from the seeded stream: reset(seed=s) fixes the
         # episode and every later reset() without a seed.
-        entropy = int(self._seed_rng.integers(0, 2**63 - 1))
-        self.world.reset(np.random.SeedSequence(entropy))
+        self.world.reset(np.random.SeedSequence(first_episode_entropy(self._seed_rng)))
         self.agents = self.possible_agents[:]
         return self._observations(), self._infos()
 
@@ -136,6 +103,27 @@ class UavSearchTrackEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
+
+    def step_team(self, actions: np.ndarray) -> np.ndarray:
+        """``step`` for a team-level controller: one action per UAV as an int array ``(n_uavs,)``
+        (index ``i`` = ``uav_i``), rewards back as a float array; no per-agent dicts are built.
+
+        Observations, masks and knowledge are then read off ``knowledge()`` (or ``world``).
+        """
+        if not self.agents:
+            raise RuntimeError("step_team() called on a finished episode; call reset() first")
+        act = np.asarray(actions)
+        if act.shape != (self.config.n_uavs,) or not np.issubdtype(act.dtype, np.integer):
+            raise ValueError(f"actions must be an integer array of shape ({self.config.n_uavs},), "
+                             f"got {act.dtype} {act.shape}")
+        if act.size and (act.min() < 0 or act.max() >= N_ACTIONS):
+            raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {act.tolist()}")
+        self.world.step(act.astype(np.int64, copy=False))
+        if self.world.t >= self.config.max_steps:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return self.world.rewards.copy()
 
     def _observations(self) -> dict[str, np.ndarray]:
         obs = self.world.observations()
@@ -180,13 +168,7 @@ class UavSearchTrackEnv(ParallelEnv):
 
     def metrics(self) -> dict[str, Any]:
         """Observation rate, exploration rate, per-target rates and their std, over the steps taken."""
-        rates = self.world.target_observation_rates()
-        return {
-            "observation_rate": float(rates.mean()),
-            "exploration_rate": self.world.exploration_rate(),
-            "target_observation_rates": rates.copy(),
-            "observation_rate_std": float(rates.std()),
-        }
+        return self.world.metrics()
 
     def cognitive_maps(self, agent: str) -> dict[str, np.ndarray]:
         """The UAV's own full-grid maps (copies): ``probability`` P_i, ``search_status`` E_i (the
@@ -198,23 +180,12 @@ class UavSearchTrackEnv(ParallelEnv):
             "uav_locations": self.world.uav_locations[i].copy(),
         }
 
-    def knowledge(self) -> "TeamKnowledge":
+    def knowledge(self) -> TeamKnowledge:
         """What each UAV knows now, stacked over UAVs (row ``i`` is UAV ``i``'s own knowledge).
 
         This is the observation that decentralised controllers decide from: no target truth.
         """
-        w = self.world
-        return TeamKnowledge(
-            config=self.config,
-            t=w.t,
-            observations=w.observations(),
-            action_masks=w.masks.copy(),
-            own_cells=w.uav_positions.copy(),
-            neighbours=w.adjacency.copy(),
-            probability=w.probability(),
-            search_status=w.search_status.copy(),
-            uav_locations=w.uav_locations.copy(),
-        )
+        return self.world.knowledge()
 
     # ------------------------------------------------------------------ rendering
     def render(self):

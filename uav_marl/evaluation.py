@@ -1,26 +1,29 @@
 """One evaluation harness for every controller, heuristic or learned.
 
-A *predictor* is anything with ``reset(config, seed)`` and SB3's
-``predict(observation, state=None, episode_start=None, deterministic=False) -> (actions, state)``,
-where the observation is the team's ``TeamKnowledge`` and ``actions`` has one entry per UAV.
-Heuristics (``baselines``) are predictors; trained SB3 models are wrapped into one
-(``uav_marl.learning.ModelPredictor``).
+Methods come from ``uav_marl.registry``. A heuristic's predictor is its controller; a learned
+method's is its trained policy (``uav_marl.policies``: the shipped ``models/<method>/seed_<k>``
+files, or a model given with ``--model``). Episodes run through the one team-level rollout
+(``uav_marl.rollout``): a learned method's episodes of one setting go in lockstep, one forward pass
+per step; each worker process keeps one predictor per method and model.
 
 Episodes are identified by their seed: every method meets the same initial positions and target
 paths on the same seed (target motion has its own generator, see ``uav_marl.world``). One CSV row
 per episode, appended and flushed as it finishes; a rerun skips the rows already there, so an
-interrupted run resumes. Aggregates are computed from the rows (``summarize``), written atomically.
+interrupted run resumes. A damaged row (cut short, merged with another, unparsable) is reported
+by its line number and never counted as done; a second writer on the same file is refused (a lock
+file). Aggregates are computed from the rows (``summarize``), written atomically.
 """
 
 from __future__ import annotations
 
 import csv
+import fcntl
 import functools
 import hashlib
 import json
 import os
+import sys
 import time
-import zlib
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,32 +31,40 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from uav_marl import registry
 from uav_marl.config import SCENARIOS, ScenarioConfig, get_scenario
-from uav_marl.errors import UsageError
-
-HEURISTIC_METHODS = ("random", "acmommt", "aco", "lawnmower", "greedy")
-LEARNED_METHODS = ("ippo", "rippo", "mappo", "rmappo")
-METHODS = HEURISTIC_METHODS + LEARNED_METHODS
+from uav_marl.paths import shipped_models
+from uav_marl.rollout import ACTION_MODES, NATIVE_MODE, controller_seed, run_episodes
+from uav_marl.threads import worker_initializer
 
 #: Evaluation episodes use seeds ``SEED_BASE + k``: disjoint from the training runs' seeds.
 SEED_BASE = 10_000
+#: The action mode learned methods are evaluated with unless told otherwise (README: why).
+DEFAULT_ACTION_MODE = "spread"
 
+METRICS = ("observation_rate", "exploration_rate", "observation_rate_std", "mean_uav_return", "team_return",
+           "colocated_fraction", "distinct_cells", "uavs_per_observed_target")
 ROW_FIELDS = (
-    "method", "params", "scenario", "width", "height", "n_uavs", "n_targets", "sensing_radius",
-    "comm_radius", "seed", "observation_rate", "exploration_rate", "observation_rate_std",
-    "mean_uav_return", "team_return", "steps", "wall_seconds",
+    "method", "params", "run", "action_mode", "scenario", "width", "height", "n_uavs", "n_targets",
+    "sensing_radius", "comm_radius", "seed", *METRICS, "steps", "wall_seconds",
 )
-KEY_FIELDS = ("method", "params", "scenario", "n_uavs", "seed")
-METRICS = ("observation_rate", "exploration_rate", "observation_rate_std", "mean_uav_return", "team_return")
+KEY_FIELDS = ("method", "params", "run", "action_mode", "scenario", "n_uavs", "sensing_radius", "comm_radius",
+              "seed")
+#: Columns a summary row is grouped by (learned methods: over their runs, i.e. training seeds).
+GROUP_FIELDS = ("method", "params", "action_mode", "scenario", "n_uavs", "sensing_radius", "comm_radius")
 
 #: The paper's Fig. 7 / Table 4 grid (Section 6.4).
 PAPER_SCALES = ("20x20", "30x30", "40x40")
 PAPER_UAVS = (4, 6, 8, 10)
 PAPER_EPISODES = 10
 
+#: Episodes per unit of work: a learned method's chunk runs in lockstep.
+CHUNK = {"learned": 16, "heuristic": 5}
 
-class HarnessError(UsageError, ValueError):
-    """Bad harness input (unknown method, missing model, bad parameter file)."""
+
+class HarnessError(ValueError):
+    """Bad harness input (unknown method, missing or mismatched model, bad parameter file, a
+    damaged results file)."""
 
 
 # ---------------------------------------------------------------------------------- predictors
@@ -65,52 +76,82 @@ def params_tag(params: dict[str, Any] | None) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
-def model_tag(path: Path) -> str:
-    """``model-`` and a short hash of the model file: a retrained model gets new rows."""
+def model_identity(path: str | Path) -> tuple[str, str]:
+    """``(params, run)`` columns of a learned model: ``model-<hash>`` of its weights (a retrained
+    model gets new rows) and its run name (``seed_<k>`` for shipped models)."""
+    path = Path(path)
     if not path.exists():
-        return "model-missing"
+        return "model-missing", path.stem
+    if path.suffix == ".json":
+        try:
+            info = json.loads(path.read_text())
+            return "model-" + str(info["sha256"])[:10], path.stem
+        except (OSError, ValueError, KeyError, TypeError):
+            return "model-unreadable", path.stem
     stat = path.stat()
-    return _file_hash(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    return _file_hash(str(path.resolve()), stat.st_mtime_ns, stat.st_size), path.stem
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=64)
 def _file_hash(path: str, mtime_ns: int, size: int) -> str:
     return "model-" + hashlib.sha1(Path(path).read_bytes()).hexdigest()[:10]
 
 
-def default_model_path(method: str) -> Path:
-    return Path("results") / "models" / f"{method}.zip"
+def default_models(method: str) -> list[Path]:
+    """The shipped policies of a learned method (one per training seed)."""
+    return shipped_models(method)
 
 
 def make_predictor(method: str, params: dict[str, Any] | None = None, model: str | Path | None = None):
-    """The predictor called ``method`` (a heuristic with ``params``, or a trained model)."""
-    if method in HEURISTIC_METHODS:
-        from baselines import make_controller
-
+    """The predictor called ``method``: a heuristic with ``params``, or a trained model (``model``:
+    a shipped ``.json`` policy or a trusted SB3 ``.zip``; default: the first shipped seed)."""
+    try:
+        spec = registry.get(method)
+    except ValueError as exc:
+        raise HarnessError(str(exc)) from None
+    if not spec.learned:
+        if model is not None:
+            raise HarnessError(f"--model is for learned methods; {method} is a heuristic")
         try:
-            return make_controller(method, params)
+            return spec.make_predictor(params)
         except (TypeError, ValueError) as exc:
-            raise HarnessError(str(exc)) from exc
-    if method in LEARNED_METHODS:
-        path = Path(model) if model else default_model_path(method)
-        if not path.exists():
-            raise HarnessError(
-                f"no trained model for {method} at {path}; train one with "
-                f"'uav-marl train --algo {method}' or pass --model PATH"
-            )
-        from uav_marl.learning import ModelPredictor
+            raise HarnessError(f"{method}: {exc}") from None
+    if params:
+        raise HarnessError(f"{method}: parameters of a learned method are its model's; pass --model instead")
+    from uav_marl.policies import load_policy, load_sb3_policy
 
-        return ModelPredictor.load(path, method)
-    raise HarnessError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    if model is None:
+        found = default_models(method)
+        if not found:
+            raise HarnessError(
+                f"no shipped model for {method} in {shipped_models.__module__} models folder; train one with "
+                f"'uav-marl train --algo {method} --ship' or pass --model PATH")
+        model = found[0]
+    path = Path(model)
+    if not path.exists():
+        raise HarnessError(f"no model file {path}")
+    try:
+        if path.suffix == ".json":
+            return load_policy(path, expect_method=method)
+        return load_sb3_policy(path, method)
+    except ValueError as exc:
+        raise HarnessError(str(exc)) from None
+
+
+_PREDICTORS: dict[tuple, Any] = {}
+
+
+def cached_predictor(method: str, params: dict[str, Any] | None, model: str | None):
+    """One predictor per (method, parameters, model) in this process (models load once)."""
+    key = (method, json.dumps(params, sort_keys=True, default=str), str(model))
+    if key not in _PREDICTORS:
+        _PREDICTORS[key] = make_predictor(method, params, model)
+    return _PREDICTORS[key]
 
 
 def available_methods() -> list[str]:
-    """Heuristics always; learned methods whose shipped model exists."""
-    return list(HEURISTIC_METHODS) + [m for m in LEARNED_METHODS if default_model_path(m).exists()]
-
-
-def controller_seed(method: str, seed: int) -> np.random.SeedSequence:
-    return np.random.SeedSequence([seed, zlib.crc32(method.encode())])
+    """Heuristics always; learned methods that have shipped models."""
+    return [m for m in registry.names() if not registry.get(m).learned or default_models(m)]
 
 
 # ---------------------------------------------------------------------------------- episodes
@@ -122,74 +163,81 @@ class EpisodeTask:
     seed: int
     params: dict[str, Any] | None = None
     model: str | None = None
-    deterministic: bool = True
+    action_mode: str | None = None  # learned: one of ACTION_MODES (default DEFAULT_ACTION_MODE)
     overrides: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def tag(self) -> str:
-        """The ``params`` column: the parameter tag, or for a learned method its model's hash."""
-        if self.method in LEARNED_METHODS:
-            return model_tag(Path(self.model) if self.model else default_model_path(self.method))
-        return params_tag(self.params)
+    def learned(self) -> bool:
+        return registry.get(self.method).learned
 
     @property
-    def key(self) -> tuple[str, ...]:
-        return (self.method, self.tag, self.scenario, str(self.n_uavs), str(self.seed))
+    def mode(self) -> str:
+        if not self.learned:
+            return NATIVE_MODE
+        return self.action_mode or DEFAULT_ACTION_MODE
+
+    @property
+    def identity(self) -> tuple[str, str]:
+        """The ``params`` and ``run`` columns."""
+        if self.learned:
+            return model_identity(self.model) if self.model else ("model-missing", "-")
+        return params_tag(self.params), "-"
 
     def config(self) -> ScenarioConfig:
         config = get_scenario(self.scenario, self.n_uavs)
         return config.replace(**self.overrides) if self.overrides else config
 
+    @property
+    def key(self) -> tuple[str, ...]:
+        c = self.config()
+        tag, run = self.identity
+        return (self.method, tag, run, self.mode, self.scenario, str(c.n_uavs), str(float(c.sensing_radius)),
+                str(float(c.comm_radius)), str(self.seed))
 
-def run_episode(task: EpisodeTask, predictor=None, config: ScenarioConfig | None = None) -> dict[str, Any]:
-    """Run one episode (on ``config`` if given, else the task's scenario); returns its CSV row."""
-    import uav_marl
+    def setting(self) -> tuple:
+        """Tasks with the same setting differ only by seed: they run as one chunk."""
+        return (self.method, json.dumps(self.params, sort_keys=True, default=str), self.model, self.mode,
+                self.scenario, self.n_uavs, json.dumps(self.overrides, sort_keys=True, default=str))
 
-    config = config or task.config()
+
+def run_chunk(tasks: Sequence[EpisodeTask], predictor=None) -> list[dict[str, Any]]:
+    """Run tasks of one setting (same method, model, scenario, UAV count; their seeds differ)."""
+    first = tasks[0]
+    if any(t.setting() != first.setting() for t in tasks):
+        raise ValueError("run_chunk: the tasks must share one setting")
+    config = first.config()
     if predictor is None:
-        predictor = make_predictor(task.method, task.params, task.model)
-    env = uav_marl.parallel_env(config)
-    start = time.perf_counter()
-    env.reset(seed=task.seed)
-    predictor.reset(config, seed=controller_seed(task.method, task.seed))
-    returns = np.zeros(config.n_uavs)
-    state = None
-    episode_start = np.ones(config.n_uavs, dtype=bool)
-    while env.agents:
-        actions, state = predictor.predict(
-            env.knowledge(), state=state, episode_start=episode_start, deterministic=task.deterministic
-        )
-        episode_start[:] = False
-        _, rewards, _, _, _ = env.step(dict(zip(env.agents, np.asarray(actions).tolist())))
-        returns += np.fromiter(rewards.values(), dtype=np.float64, count=config.n_uavs)
-    m = env.metrics()
-    return {
-        "method": task.method,
-        "params": task.tag,
-        "scenario": task.scenario,
-        "width": config.width,
-        "height": config.height,
-        "n_uavs": config.n_uavs,
-        "n_targets": config.n_targets,
-        "sensing_radius": config.sensing_radius,
-        "comm_radius": config.comm_radius,
-        "seed": task.seed,
-        "observation_rate": m["observation_rate"],
-        "exploration_rate": m["exploration_rate"],
-        "observation_rate_std": m["observation_rate_std"],
-        "mean_uav_return": float(returns.mean()),
-        "team_return": float(returns.sum()),
-        "steps": env.t,
-        "wall_seconds": time.perf_counter() - start,
-    }
+        predictor = cached_predictor(first.method, first.params, first.model)
+    results = run_episodes(predictor, config, [t.seed for t in tasks], method=first.method,
+                           action_mode=first.mode, batch=CHUNK["learned"])
+    tag, run = first.identity
+    rows = []
+    for task, result in zip(tasks, results):
+        rows.append({
+            "method": task.method, "params": tag, "run": run, "action_mode": task.mode, "scenario": task.scenario,
+            "width": config.width, "height": config.height, "n_uavs": config.n_uavs, "n_targets": config.n_targets,
+            "sensing_radius": float(config.sensing_radius), "comm_radius": float(config.comm_radius),
+            "seed": task.seed, **{k: result[k] for k in METRICS}, "steps": result["steps"],
+            "wall_seconds": result["wall_seconds"],
+        })
+    return rows
 
 
-def _worker(task: EpisodeTask) -> dict[str, Any]:
-    if task.method in LEARNED_METHODS:  # one thread per worker process
-        import torch
+def run_episode(task: EpisodeTask, predictor=None) -> dict[str, Any]:
+    """One episode's CSV row."""
+    return run_chunk([task], predictor)[0]
 
-        torch.set_num_threads(1)
-    return run_episode(task)
+
+def chunks(tasks: Sequence[EpisodeTask]) -> list[list[EpisodeTask]]:
+    """Tasks grouped by setting, in order of first appearance, cut into ``CHUNK``-sized pieces."""
+    groups: dict[tuple, list[EpisodeTask]] = {}
+    for t in tasks:
+        groups.setdefault(t.setting(), []).append(t)
+    out = []
+    for group in groups.values():
+        size = CHUNK["learned" if group[0].learned else "heuristic"]
+        out += [group[k:k + size] for k in range(0, len(group), size)]
+    return out
 
 
 # ---------------------------------------------------------------------------------- CSV files
@@ -201,43 +249,109 @@ def _repair_tail(path: Path) -> None:
             f.truncate(data.rfind(b"\n") + 1)
 
 
-def read_rows(path: str | Path):
-    """The episode rows of ``path`` as a DataFrame (empty with the right columns if absent)."""
+_NUMERIC = {"width", "height", "n_uavs", "n_targets", "sensing_radius", "comm_radius", "seed", "steps",
+            "wall_seconds", *METRICS}
+
+
+def read_rows(path: str | Path, warn: bool = True):
+    """The valid episode rows of ``path`` as a DataFrame (empty with the right columns if absent).
+
+    Keys stay as written (strings), numbers are parsed; a row that does not parse (cut short,
+    merged with another, garbage) is left out and reported by its line number; a repeated key
+    keeps its first row. A file whose header is not the harness's raises ``HarnessError``.
+    """
     import pandas as pd
 
     path = Path(path)
     if not path.exists() or path.stat().st_size == 0:
         return pd.DataFrame(columns=list(ROW_FIELDS))
-    _repair_tail(path)
-    df = pd.read_csv(path, dtype={"method": str, "params": str, "scenario": str})
-    missing = set(ROW_FIELDS) - set(df.columns)
-    if missing:
-        raise HarnessError(f"{path} is not an episodes file (missing columns {sorted(missing)})")
+    if path.is_dir():
+        raise HarnessError(f"{path} is a directory, not an episodes file")
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, [])
+        if tuple(header) != ROW_FIELDS:
+            raise HarnessError(f"{path} is not an episodes file of this version (its header differs); "
+                               "write to a new file")
+        rows, bad, seen = [], [], set()
+        for line, values in enumerate(reader, start=2):
+            if len(values) != len(ROW_FIELDS):
+                if line > 1 and values:
+                    bad.append(line)
+                continue
+            row = dict(zip(ROW_FIELDS, values))
+            try:
+                for name in _NUMERIC:
+                    row[name] = float(row[name])
+                if not all(row[k] for k in KEY_FIELDS):
+                    raise ValueError
+            except ValueError:
+                bad.append(line)
+                continue
+            key = tuple(values[ROW_FIELDS.index(k)] for k in KEY_FIELDS)
+            if key in seen:
+                continue
+            seen.add(key)
+            rows.append(row)
+    if bad and warn:
+        shown = ", ".join(map(str, bad[:10])) + (" ..." if len(bad) > 10 else "")
+        print(f"{path}: {len(bad)} damaged row(s) ignored (line {shown}); their episodes are run again",
+              file=sys.stderr)
+    df = pd.DataFrame(rows, columns=list(ROW_FIELDS))
+    for name in ("width", "height", "n_uavs", "n_targets", "seed", "steps"):
+        df[name] = df[name].astype("int64")
     return df
+
+
+def row_key(row) -> tuple[str, ...]:
+    values = []
+    for k in KEY_FIELDS:
+        v = row[k]
+        if k in ("sensing_radius", "comm_radius"):
+            v = float(v)
+        elif k in ("n_uavs", "seed"):
+            v = int(v)
+        values.append(str(v))
+    return tuple(values)
 
 
 def rows_of(tasks: Sequence[EpisodeTask], df):
     """The rows of ``df`` that belong to ``tasks`` (a file may hold other runs' rows too)."""
     keys = {t.key for t in tasks}
-    return df[[tuple(str(v) for v in r) in keys for r in df[list(KEY_FIELDS)].itertuples(index=False)]]
+    if df.empty:
+        return df
+    return df[[row_key(r) in keys for _, r in df.iterrows()]]
 
 
 def existing_keys(path: str | Path) -> set[tuple[str, ...]]:
     df = read_rows(path)
-    return {tuple(str(v) for v in row) for row in df[list(KEY_FIELDS)].itertuples(index=False)}
+    return {row_key(r) for _, r in df.iterrows()}
 
 
 class RowWriter:
-    """Appends rows to a CSV with a header, flushing each one."""
+    """Appends rows to a CSV with a header, flushing each one; holds a lock file so that a second
+    writer on the same CSV is refused instead of duplicating rows."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.is_dir():
+            raise HarnessError(f"{self.path} is a directory; give a file name")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._lock = open(self.path.with_name(f".{self.path.name}.lock"), "w")
+        except OSError as exc:
+            raise HarnessError(f"cannot write {self.path}: {exc.strerror}") from None
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._lock.close()
+            raise HarnessError(f"{self.path} is being written by another run; wait for it or use another file") \
+                from None
         new = not self.path.exists() or self.path.stat().st_size == 0
         if not new:
             _repair_tail(self.path)
         self._file = open(self.path, "a", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=ROW_FIELDS)
+        self._writer = csv.DictWriter(self._file, fieldnames=ROW_FIELDS, lineterminator="\n")
         if new:
             self._writer.writeheader()
             self._file.flush()
@@ -249,6 +363,7 @@ class RowWriter:
 
     def close(self) -> None:
         self._file.close()
+        self._lock.close()
 
     def __enter__(self):
         return self
@@ -258,6 +373,7 @@ class RowWriter:
 
 
 def write_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
@@ -265,35 +381,43 @@ def write_atomic(path: str | Path, text: str) -> None:
     tmp.replace(path)
 
 
+def parallel_map(fn, items: Sequence, jobs: int = 1, initializer=worker_initializer):
+    """``(item, fn(item))`` as each finishes; ``jobs > 1`` runs them in worker processes (one
+    thread each, ended if this process dies). The one process-pool runner of the suite."""
+    if jobs <= 1:
+        for item in items:
+            yield item, fn(item)
+        return
+    with ProcessPoolExecutor(max_workers=jobs, initializer=initializer) as pool:
+        futures = {pool.submit(fn, item): item for item in items}
+        try:
+            for future in as_completed(futures):
+                yield futures[future], future.result()
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+
 def run_tasks(tasks: Sequence[EpisodeTask], out: str | Path, jobs: int = 1, desc: str = "episodes") -> int:
     """Run the tasks whose rows are not yet in ``out``, appending rows as they finish.
 
-    Returns the number of episodes run now. ``jobs > 1`` runs episodes in worker processes.
+    Returns the number of episodes run now. ``jobs > 1`` runs chunks of episodes in worker processes.
     """
     from tqdm import tqdm
 
-    done = existing_keys(out)
-    todo = [t for t in tasks if t.key not in done]
-    if len(todo) < len(tasks):
-        print(f"{out}: {len(tasks) - len(todo)} of {len(tasks)} episodes already there, running {len(todo)}")
-    if not todo:
-        return 0
-    with RowWriter(out) as writer, tqdm(total=len(todo), desc=desc, unit="ep") as bar:
-        if jobs <= 1:
-            for task in todo:
-                writer.write(_worker(task))
-                bar.update()
-        else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = [pool.submit(_worker, t) for t in todo]
-                try:
-                    for future in as_completed(futures):
-                        writer.write(future.result())
-                        bar.update()
-                except BaseException:
-                    for f in futures:
-                        f.cancel()
-                    raise
+    with RowWriter(out) as writer:
+        done = existing_keys(out)
+        todo = [t for t in tasks if t.key not in done]
+        if len(todo) < len(tasks):
+            print(f"{out}: {len(tasks) - len(todo)} of {len(tasks)} episodes already there, running {len(todo)}")
+        if not todo:
+            return 0
+        with tqdm(total=len(todo), desc=desc, unit="ep") as bar:
+            for _, rows in parallel_map(run_chunk, chunks(todo), jobs):
+                for row in rows:
+                    writer.write(row)
+                bar.update(len(rows))
     return len(todo)
 
 
@@ -308,67 +432,109 @@ def iqm(values: np.ndarray) -> float:
     return float(values[lo:hi].mean()) if hi > lo else float(values.mean())
 
 
-def bootstrap_ci(values: np.ndarray, level: float = 0.95, resamples: int = 2000, seed: int = 0):
-    """Percentile bootstrap interval of the mean."""
-    values = np.asarray(values, dtype=np.float64)
-    if len(values) == 0:
+def stratified_interval(groups: Sequence[np.ndarray], level: float = 0.95, resamples: int = 2000,
+                        seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean over runs (training seeds) and their episodes.
+
+    Each resample draws the runs with replacement, then each drawn run's episodes with
+    replacement (a two-stage bootstrap), so the interval carries the variance between runs as
+    well as between episodes; with one run it is the plain bootstrap over episodes. rliable's
+    ``StratifiedBootstrap`` resamples within tasks but has no second stage over runs, and scipy's
+    ``bootstrap`` has no hierarchy; this is the few lines that do it, vectorised.
+    """
+    groups = [np.asarray(g, dtype=np.float64) for g in groups if len(g)]
+    if not groups:
         return float("nan"), float("nan")
     rng = np.random.default_rng(seed)
-    means = values[rng.integers(0, len(values), (resamples, len(values)))].mean(axis=1)
+    n_runs = len(groups)
+    sizes = np.array([len(g) for g in groups])
+    width = sizes.max()
+    table = np.full((n_runs, width), np.nan)
+    for k, g in enumerate(groups):
+        table[k, : len(g)] = g
+    runs = rng.integers(0, n_runs, (resamples, n_runs))  # (R, n_runs)
+    picks = (rng.random((resamples, n_runs, width)) * sizes[runs][..., None]).astype(np.int64)
+    values = table[runs[..., None], picks]  # (R, n_runs, width): episodes of each drawn run
+    means = values.mean(axis=(1, 2))  # runs weigh equally, whatever their episode counts
     alpha = (1 - level) / 2
     return float(np.quantile(means, alpha)), float(np.quantile(means, 1 - alpha))
 
 
+def bootstrap_ci(values: np.ndarray, level: float = 0.95, resamples: int = 2000, seed: int = 0):
+    """Percentile bootstrap interval of the mean (one run)."""
+    return stratified_interval([np.asarray(values)], level, resamples, seed)
+
+
 def summarize(df, metrics: Iterable[str] = METRICS):
-    """One row per (method, params, scenario, n_uavs): n, then mean/std/ci_low/ci_high/iqm per metric."""
+    """One row per setting (``GROUP_FIELDS``): episodes, runs, then mean / std / ci_low / ci_high /
+    iqm per metric. A learned method's rows are pooled over its runs (training seeds), the interval
+    from the two-stage bootstrap; action modes are never mixed."""
     import pandas as pd
 
-    groups = ["method", "params", "scenario", "n_uavs"]
+    groups = list(GROUP_FIELDS)
     out = []
+    if df.empty:
+        return pd.DataFrame(columns=groups + ["episodes", "runs"])
     for key, g in df.groupby(groups, sort=True):
         row = dict(zip(groups, key))
         row["episodes"] = len(g)
+        row["runs"] = g["run"].nunique()
+        by_run = [r for _, r in g.groupby("run")]
         for metric in metrics:
             v = g[metric].to_numpy(dtype=np.float64)
-            lo, hi = bootstrap_ci(v)
-            row[f"{metric}_mean"] = v.mean()
-            row[f"{metric}_std"] = v.std(ddof=1) if len(v) > 1 else 0.0
+            ok = ~np.isnan(v)
+            lo, hi = stratified_interval([r[metric].to_numpy(dtype=np.float64)[~np.isnan(r[metric].to_numpy(
+                dtype=np.float64))] for r in by_run])
+            row[f"{metric}_mean"] = v[ok].mean() if ok.any() else float("nan")
+            row[f"{metric}_std"] = v[ok].std(ddof=1) if ok.sum() > 1 else 0.0
             row[f"{metric}_ci_low"] = lo
             row[f"{metric}_ci_high"] = hi
-            row[f"{metric}_iqm"] = iqm(v)
+            row[f"{metric}_iqm"] = iqm(v[ok])
         out.append(row)
     return pd.DataFrame(out)
 
 
 def write_summary(df, path: str | Path) -> None:
-    write_atomic(path, summarize(df).to_csv(index=False, float_format="%.6g"))
+    write_atomic(path, summarize(df).to_csv(index=False, float_format="%.6g", lineterminator="\n"))
+
+
+def method_label(method: str, params: str, action_mode: str) -> str:
+    label = method if params == "default" or params.startswith("model-") or params == "shipped" else \
+        f"{method} ({params})"
+    return label if action_mode == NATIVE_MODE else f"{label} [{action_mode}]"
 
 
 def plot_fig7(summary, path: str | Path, scales: Sequence[str] = PAPER_SCALES) -> Path:
-    """Fig. 7: observation and exploration rate against UAV count, one line per method, CI bands."""
+    """Fig. 7: observation and exploration rate against UAV count, one line per method (and
+    action mode), 95% interval bands, ticks at the UAV counts that were run."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     scales = [s for s in scales if s in set(summary["scenario"])]
-    fig, axes = plt.subplots(2, len(scales), figsize=(4.2 * len(scales), 6.4), squeeze=False)
+    fig, axes = plt.subplots(2, max(len(scales), 1), figsize=(4.2 * max(len(scales), 1) + 2.2, 6.6), squeeze=False)
+    handles: dict[str, Any] = {}
     for col, scale in enumerate(scales):
         sub = summary[summary["scenario"] == scale]
         for row, metric in enumerate(("observation_rate", "exploration_rate")):
             ax = axes[row, col]
-            for (method, params), g in sub.groupby(["method", "params"], sort=False):
+            for (method, params, mode), g in sub.groupby(["method", "params", "action_mode"], sort=False):
                 g = g.sort_values("n_uavs")
-                label = method if params == "default" or params.startswith("model-") else f"{method} ({params})"
-                ax.plot(g["n_uavs"], g[f"{metric}_mean"], marker="o", label=label)
-                ax.fill_between(g["n_uavs"], g[f"{metric}_ci_low"], g[f"{metric}_ci_high"], alpha=0.2)
+                label = method_label(method, params, mode)
+                (line,) = ax.plot(g["n_uavs"], g[f"{metric}_mean"], marker="o", label=label)
+                ax.fill_between(g["n_uavs"], g[f"{metric}_ci_low"], g[f"{metric}_ci_high"], alpha=0.15,
+                                color=line.get_color())
+                handles.setdefault(label, line)
             cfg = SCENARIOS[scale]
             ax.set_title(f"{cfg.width}x{cfg.height}, {cfg.n_targets} targets", fontsize=10)
+            ax.set_xticks(sorted(set(sub["n_uavs"])))
             ax.set_xlabel("number of UAVs")
             ax.set_ylabel("average observation rate" if row == 0 else "average exploration rate")
             ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    fig.tight_layout()
+    fig.legend(list(handles.values()), list(handles), loc="center right", fontsize=8, frameon=False)
+    fig.suptitle("Fig. 7: mean over episodes (and training seeds), bands = 95% bootstrap intervals", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1 - 2.0 / fig.get_figwidth(), 0.96))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
@@ -381,133 +547,155 @@ def plot_fig7(summary, path: str | Path, scales: Sequence[str] = PAPER_SCALES) -
 # ---------------------------------------------------------------------------------- commands
 def load_params_file(path: str | Path | None, methods: Sequence[str]) -> dict[str, dict[str, Any]]:
     """``--params FILE``: JSON ``{method: {param: value}}`` (or the parameters of one method, as
-    ``uav-marl tune`` writes them: ``{"method": ..., "params": {...}}``). Keys are checked against
-    each method's parameters."""
+    ``uav-marl tune`` writes them: ``{"method": ..., "params": {...}}``). Keys and values are
+    checked against each method's parameter class; a file naming none of ``methods`` is refused."""
     if path is None:
         return {}
     path = Path(path)
     try:
         data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise HarnessError(f"cannot read parameter file {path}: {exc}") from exc
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise HarnessError(f"cannot read parameter file {path}: {exc}") from None
     if isinstance(data, dict) and "method" in data and "params" in data:
         data = {data["method"]: data["params"]}
     if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
         raise HarnessError(f"{path}: expected {{method: {{param: value}}}}")
-    unknown = sorted(set(data) - set(METHODS))
+    unknown = sorted(set(data) - set(registry.names()))
     if unknown:
-        raise HarnessError(f"{path}: unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+        raise HarnessError(f"{path}: unknown method(s) {unknown}; choose from {', '.join(registry.names())}")
     for method, params in data.items():
-        check_method_params(method, params)
+        check_method_params(method, params, source=str(path))
+    if methods and not set(data) & set(methods):
+        raise HarnessError(f"{path} holds parameters for {sorted(data)}, none of {sorted(methods)}")
     return {m: p for m, p in data.items() if m in methods}
 
 
-def check_method_params(method: str, params: dict[str, Any]) -> None:
-    if method in HEURISTIC_METHODS:
-        from baselines import CONTROLLERS
-        from baselines.base import check_params
-
-        try:
-            check_params(CONTROLLERS[method].Params, params, method)
-        except (TypeError, ValueError) as exc:
-            raise HarnessError(str(exc)) from exc
-    else:
-        from uav_marl.learning import check_train_params
-
-        check_train_params(method, params)
+def check_method_params(method: str, params: dict[str, Any], source: str = "parameters") -> None:
+    """Build the method's parameter class from ``params``; errors name the method and the field."""
+    try:
+        registry.get(method).make_params(params)
+    except (TypeError, ValueError) as exc:
+        raise HarnessError(f"{source}: {method}: {exc}") from None
 
 
-def _check_common(args, methods: Sequence[str], scenarios: Sequence[str]) -> None:
-    for m in methods:
-        if m not in METHODS:
-            raise UsageError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
-    for s in scenarios:
-        if s not in SCENARIOS:
-            raise UsageError(f"unknown scenario {s!r}; choose from {', '.join(SCENARIOS)}")
+def _check_common(args) -> None:
     if args.uavs is not None and any(u < 1 for u in args.uavs):
-        raise UsageError(f"--uavs must all be >= 1, got {args.uavs}")
+        raise HarnessError(f"--uavs must all be >= 1, got {args.uavs}")
     if args.episodes is not None and args.episodes < 1:
-        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+        raise HarnessError(f"--episodes must be >= 1, got {args.episodes}")
     if args.jobs < 1:
-        raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
+        raise HarnessError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.seed < 0:
+        raise HarnessError(f"--seed must be >= 0, got {args.seed}")
+
+
+def method_tasks(method: str, scenario: str, uavs: Sequence[int], episodes: int, seed: int,
+                 params: dict[str, Any] | None = None, model: str | None = None,
+                 action_modes: Sequence[str] = (DEFAULT_ACTION_MODE,),
+                 overrides: dict[str, Any] | None = None) -> list[EpisodeTask]:
+    """The episodes of one method on one scenario: a learned method's for each of its models
+    (``model``, or every shipped seed) and each action mode."""
+    overrides = dict(overrides or {})
+    if not registry.get(method).learned:
+        return [EpisodeTask(method, scenario, n, seed + k, params, overrides=overrides)
+                for n in uavs for k in range(episodes)]
+    models = [str(model)] if model else [str(p) for p in default_models(method)]
+    if not models:
+        raise HarnessError(f"no shipped model for {method}; train one with 'uav-marl train --algo {method} "
+                           "--ship' or pass --model PATH")
+    return [EpisodeTask(method, scenario, n, seed + k, None, m, mode, overrides)
+            for m in models for mode in action_modes for n in uavs for k in range(episodes)]
 
 
 def _evaluate(args) -> None:
-    _check_common(args, [args.method], [args.scenario])
+    _check_common(args)
     params = load_params_file(args.params, [args.method]).get(args.method)
     make_predictor(args.method, params, args.model)  # fail early: missing model, bad params
     uavs = args.uavs or [SCENARIOS[args.scenario].n_uavs]
-    tasks = [
-        EpisodeTask(args.method, args.scenario, n, args.seed + k, params, args.model)
-        for n in uavs
-        for k in range(args.episodes)
-    ]
+    tasks = method_tasks(args.method, args.scenario, uavs, args.episodes, args.seed, params, args.model,
+                         args.action_modes)
     run_tasks(tasks, args.out, jobs=args.jobs, desc=f"evaluate {args.method}")
     summary = summarize(rows_of(tasks, read_rows(args.out)))
-    cols = ["method", "scenario", "n_uavs", "episodes", "observation_rate_mean", "exploration_rate_mean",
-            "observation_rate_std_mean", "mean_uav_return_mean"]
+    cols = ["method", "action_mode", "scenario", "n_uavs", "runs", "episodes", "observation_rate_mean",
+            "exploration_rate_mean", "observation_rate_std_mean", "mean_uav_return_mean"]
     print(summary[cols].to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     print(f"rows in {args.out}")
 
 
-def benchmark_tasks(methods, scales, uavs, episodes, seed, params_by_method) -> list[EpisodeTask]:
-    return [
-        EpisodeTask(m, s, n, seed + k, params_by_method.get(m))
-        for m in methods
-        for s in scales
-        for n in uavs
-        for k in range(episodes)
-    ]
+def benchmark_tasks(methods, scales, uavs, episodes, seed, params_by_method,
+                    action_modes: Sequence[str] = (DEFAULT_ACTION_MODE,)) -> list[EpisodeTask]:
+    return [t for m in methods for s in scales
+            for t in method_tasks(m, s, uavs, episodes, seed, params_by_method.get(m), None, action_modes)]
 
 
 def _benchmark(args) -> None:
+    _check_common(args)
     methods = args.methods or available_methods()
-    _check_common(args, methods, args.scales)
-    params = load_params_file(args.params, methods)
+    params = load_params_file(args.params, methods) if args.params else {}
     for m in methods:
-        make_predictor(m, params.get(m))  # fail early: missing model, bad params
+        if registry.get(m).learned and not default_models(m):
+            raise HarnessError(f"no shipped model for {m}; train one with 'uav-marl train --algo {m} --ship'")
+        cached_predictor(m, params.get(m), None)  # fail early: bad params, unreadable model
     quick = args.quick
     uavs = args.uavs or ((4, 8) if quick else PAPER_UAVS)
     episodes = args.episodes or (2 if quick else PAPER_EPISODES)
     out_dir = Path(args.out_dir or ("results/benchmark/quick" if quick else "results/benchmark"))
-    tasks = benchmark_tasks(methods, args.scales, uavs, episodes, args.seed, params)
+    tasks = benchmark_tasks(methods, args.scales, uavs, episodes, args.seed, params, args.action_modes)
     episodes_csv = out_dir / "episodes.csv"
     start = time.perf_counter()
     ran = run_tasks(tasks, episodes_csv, jobs=args.jobs, desc="benchmark")
     elapsed = time.perf_counter() - start
     summary = summarize(rows_of(tasks, read_rows(episodes_csv)))
-    write_atomic(out_dir / "summary.csv", summary.to_csv(index=False, float_format="%.6g"))
+    write_atomic(out_dir / "summary.csv", summary.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
     plot = plot_fig7(summary, out_dir / "fig7.png", scales=args.scales)
     if ran:
         print(f"{ran} episodes in {elapsed:.1f} s ({ran / elapsed:.2f} episodes/s, {args.jobs} jobs)")
-    table = summary.pivot_table(index=["scenario", "n_uavs"], columns="method",
-                                values=["observation_rate_mean", "exploration_rate_mean"])
-    print(table.to_string(float_format=lambda v: f"{v:.3f}"))
+    summary = summary.assign(label=[method_label(m, p, a) for m, p, a in
+                                    zip(summary.method, summary.params, summary.action_mode)])
+    for metric in ("observation_rate_mean", "exploration_rate_mean"):
+        table = summary.pivot_table(index=["scenario", "n_uavs"], columns="label", values=metric)
+        print(f"\n{metric}:\n" + table.to_string(float_format=lambda v: f"{v:.3f}"))
     print(f"wrote {episodes_csv}, {out_dir / 'summary.csv'}, {plot}")
 
 
 def add_commands(sub) -> None:
     default_jobs = min(2, os.cpu_count() or 1)
-    p = sub.add_parser("evaluate", help="run one method on a scenario for several UAV counts")
-    p.add_argument("--method", required=True, help=f"one of {', '.join(METHODS)}")
-    p.add_argument("--scenario", default="20x20", help=f"one of {', '.join(SCENARIOS)}")
+    methods = registry.names()
+    p = sub.add_parser("evaluate", help="run one method on a scenario for several UAV counts",
+                       description="Run one method through the harness; one CSV row per episode.",
+                       epilog="example: uav-marl evaluate --method acmommt --scenario 20x20 --uavs 4 8 "
+                              "--episodes 10 --out my_eval/episodes.csv")
+    p.add_argument("--method", required=True, choices=methods)
+    p.add_argument("--scenario", default="20x20", choices=list(SCENARIOS))
     p.add_argument("--uavs", type=int, nargs="+", default=None, help="UAV counts (default: the scenario's)")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=SEED_BASE, help="first episode seed")
     p.add_argument("--jobs", type=int, default=default_jobs)
     p.add_argument("--params", default=None, help="JSON file of parameters (e.g. from uav-marl tune)")
-    p.add_argument("--model", default=None, help="trained model .zip (learned methods)")
+    p.add_argument("--model", default=None,
+                   help="learned methods: a policy .json (shipped format) or a trusted SB3 .zip; "
+                        "default: every shipped seed")
+    p.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES,
+                   help="learned methods: how actions are picked from the policy")
     p.add_argument("--out", default="results/evaluate/episodes.csv")
     p.set_defaults(func=_evaluate)
 
-    b = sub.add_parser("benchmark", help="the paper's Fig. 7 / Table 4 grid for every available method")
+    b = sub.add_parser("benchmark", help="the paper's Fig. 7 / Table 4 grid for every available method",
+                       description="The paper's Fig. 7 / Table 4 grid: every method, three scales, 4-10 UAVs.",
+                       epilog="example: uav-marl benchmark --quick --out-dir my_bench")
     b.add_argument("--quick", action="store_true", help="a small version (2 UAV counts, 2 episodes)")
-    b.add_argument("--methods", nargs="+", default=None, help="default: every available method")
-    b.add_argument("--scales", nargs="+", default=list(PAPER_SCALES), help="scenario names")
+    b.add_argument("--methods", nargs="+", default=None, choices=methods,
+                   help="default: every heuristic and every learned method with shipped models")
+    b.add_argument("--scales", nargs="+", default=list(PAPER_SCALES), choices=list(SCENARIOS))
     b.add_argument("--uavs", type=int, nargs="+", default=None)
     b.add_argument("--episodes", type=int, default=None)
     b.add_argument("--seed", type=int, default=SEED_BASE, help="first episode seed")
     b.add_argument("--jobs", type=int, default=default_jobs)
     b.add_argument("--params", default=None, help="JSON file {method: {param: value}}")
+    b.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES,
+                   help="learned methods: how actions are picked from the policy")
     b.add_argument("--out-dir", default=None, help="default results/benchmark (quick: results/benchmark/quick)")
     b.set_defaults(func=_benchmark)
+
+
+__all__ = ["EpisodeTask", "HarnessError", "controller_seed", "run_episode", "run_tasks", "summarize"]

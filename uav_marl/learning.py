@@ -15,24 +15,28 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import re
 import shlex
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
 
-from uav_marl.config import ScenarioConfig, get_scenario
+from uav_marl import registry
+from uav_marl.config import SCENARIOS, ScenarioConfig, get_scenario
 from uav_marl.errors import UsageError
+from uav_marl.paths import models_dir
+from uav_marl.rollout import ACTION_MODES, run_episodes
+from uav_marl.threads import limit_threads
 
-ALGORITHMS = ("ippo", "rippo", "mappo", "rmappo")
-RECURRENT = {"rippo", "rmappo"}
-CENTRALISED = {"mappo", "rmappo"}
 #: Learning-curve evaluation seeds (fixed, disjoint from the benchmark's and the training's).
 EVAL_SEED_BASE = 20_000
+#: Final-evaluation seeds.
+FINAL_SEED_BASE = 21_000
+LAYOUTS = ("paper", "sb3")
 
 
 @dataclass(frozen=True)
@@ -48,13 +52,17 @@ class TrainParams:
         n_steps: environment steps per copy per rollout.
         batch_size: minibatch size in agent transitions.
         n_epochs: passes over each rollout.
-        gae_lambda: GAE lambda.
+        gae_lambda: GAE lambda (the paper's eq. (29) is the lambda = 1 advantage).
+        clip_range_vf: value clipping of eq. (32) (SB3's ``clip_range_vf``), ``None`` = off.
         ent_coef: entropy bonus (official MAPPO: 0.01).
         vf_coef: value-loss weight.
         max_grad_norm: gradient clip (official MAPPO: 10).
-        features_dim: output width of the CNN extractors.
+        features_dim: output width of the CNN extractors' linear layer (``layout="sb3"`` only).
         channels: first-layer channels of the window CNN.
         hidden: width of the two fully connected layers.
+        layout: ``"paper"`` (CNN, two fully connected layers, then the recurrent layer if any, as
+            in the paper's Fig. 2) or ``"sb3"`` (CNN, a linear layer of ``features_dim``, the LSTM,
+            then two fully connected layers: sb3-contrib's placement).
         lstm_hidden: LSTM width (recurrent variants).
         normalize_reward: scale rewards by a running std of returns (SB3 ``VecNormalize``), this
             suite's stand-in for MAPPO's value normalisation.
@@ -67,7 +75,8 @@ class TrainParams:
     n_steps: int = 50
     batch_size: int = 1000
     n_epochs: int = 5
-    gae_lambda: float = 0.95
+    gae_lambda: float = 1.0
+    clip_range_vf: float | None = 0.2
     ent_coef: float = 0.01
     vf_coef: float = 0.5
     max_grad_norm: float = 10.0
@@ -75,6 +84,7 @@ class TrainParams:
     channels: int = 16
     hidden: int = 64
     lstm_hidden: int = 64
+    layout: str = "paper"
     normalize_reward: bool = True
 
     def __post_init__(self):
@@ -90,61 +100,40 @@ class TrainParams:
             raise ValueError(f"train parameter clip_range must be in (0, 1), got {self.clip_range!r}")
         if self.ent_coef < 0 or self.vf_coef <= 0:
             raise ValueError("train parameters: ent_coef must be >= 0 and vf_coef > 0")
+        if self.clip_range_vf is not None and not self.clip_range_vf > 0:
+            raise ValueError(f"train parameter clip_range_vf must be > 0 or None, got {self.clip_range_vf!r}")
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"train parameter layout must be one of {LAYOUTS}, got {self.layout!r}")
 
 
 def check_train_params(algo: str, params: dict[str, Any] | None) -> TrainParams:
-    from uav_marl.evaluation import HarnessError
+    """``TrainParams`` of the learned method ``algo`` (its registry defaults, then ``params``).
 
-    names = [f.name for f in dataclasses.fields(TrainParams)]
-    unknown = sorted(set(params or {}) - set(names))
-    if unknown:
-        raise HarnessError(f"unknown parameter(s) {unknown} for {algo}; allowed: {', '.join(names)}")
+    Unknown keys raise ``TypeError`` naming them, bad values ``ValueError``.
+    """
+    spec = registry.get(algo)
+    if not spec.learned:
+        raise ValueError(f"{algo} is a heuristic, not a learned method")
     try:
-        return TrainParams(**(params or {}))
+        return spec.make_params(params)
     except (TypeError, ValueError) as exc:
-        raise HarnessError(f"{algo}: {exc}") from exc
+        raise type(exc)(f"{algo}: {exc}") from None
 
 
-def build_model(algo: str, venv, params: TrainParams, seed: int | None = None, verbose: int = 0):
-    """The SB3 algorithm object for ``algo`` on ``venv``."""
-    from uav_marl.policies import (
-        MaskedActorCriticPolicy,
-        MaskedRecurrentActorCriticPolicy,
-        StateCNN,
-        WindowCNN,
-    )
+def build_model(algo: str, venv, params: TrainParams, seed: int | None = None, verbose: int = 0,
+                device: str = "cpu"):
+    """The SB3 algorithm object for the learned method ``algo`` on ``venv``."""
+    from uav_marl.policies import policy_kwargs
 
-    if algo not in ALGORITHMS:
-        raise UsageError(f"unknown algorithm {algo!r}; choose from {', '.join(ALGORITHMS)}")
+    spec = registry.get(algo)
     p = params
-    policy_kwargs: dict[str, Any] = dict(
-        features_extractor_class=WindowCNN,
-        features_extractor_kwargs=dict(features_dim=p.features_dim, channels=p.channels),
-        net_arch=dict(pi=[p.hidden, p.hidden], vf=[p.hidden, p.hidden]),
-        share_features_extractor=algo not in CENTRALISED,
-    )
-    if algo in CENTRALISED:
-        policy_kwargs.update(critic_extractor_class=StateCNN, critic_extractor_kwargs=dict(features_dim=p.features_dim))
-    common = dict(
+    return spec.algorithm_class()(
+        spec.policy_class(), venv, policy_kwargs=policy_kwargs(p, spec.centralised, spec.recurrent),
         learning_rate=p.learning_rate, n_steps=p.n_steps, batch_size=p.batch_size, n_epochs=p.n_epochs,
-        gamma=p.gamma, gae_lambda=p.gae_lambda, clip_range=p.clip_range, ent_coef=p.ent_coef,
-        vf_coef=p.vf_coef, max_grad_norm=p.max_grad_norm, seed=seed, verbose=verbose, device="cpu",
+        gamma=p.gamma, gae_lambda=p.gae_lambda, clip_range=p.clip_range, clip_range_vf=p.clip_range_vf,
+        ent_coef=p.ent_coef, vf_coef=p.vf_coef, max_grad_norm=p.max_grad_norm, seed=seed, verbose=verbose,
+        device=device,
     )
-    if algo in RECURRENT:
-        policy_kwargs.update(lstm_hidden_size=p.lstm_hidden, n_lstm_layers=1)
-        return algorithm_class(algo)(MaskedRecurrentActorCriticPolicy, venv, policy_kwargs=policy_kwargs, **common)
-    return algorithm_class(algo)(MaskedActorCriticPolicy, venv, policy_kwargs=policy_kwargs, **common)
-
-
-def algorithm_class(algo: str):
-    """SB3's ``PPO`` or sb3-contrib's ``RecurrentPPO``."""
-    if algo in RECURRENT:
-        from sb3_contrib import RecurrentPPO
-
-        return RecurrentPPO
-    from stable_baselines3 import PPO
-
-    return PPO
 
 
 def make_training_env(config: ScenarioConfig, algo: str, params: TrainParams):
@@ -152,93 +141,39 @@ def make_training_env(config: ScenarioConfig, algo: str, params: TrainParams):
 
     from uav_marl.vec_env import make_vec_env
 
-    venv = make_vec_env(config, params.n_envs, include_state=algo in CENTRALISED)
+    venv = make_vec_env(config, params.n_envs, include_state=registry.get(algo).centralised)
     if params.normalize_reward:
         venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=params.gamma)
     return venv
 
 
 # ---------------------------------------------------------------------------------- prediction
-class ModelPredictor:
-    """A trained model as a harness predictor: reads only each UAV's window and action mask, so it
-    runs on any scenario with the same ``obs_size`` (the paper's transfer test)."""
+def policy_predictor(model, algo: str, obs_size: int):
+    """The policy of an SB3 model being trained (or loaded) as a batched harness predictor."""
+    from uav_marl.policies import PolicyPredictor
 
-    def __init__(self, model, algo: str):
-        self.model = model
-        self.algo = algo
-        self.recurrent = algo in RECURRENT
-        space = model.observation_space
-        self._state_shape = space["state"].shape if "state" in space.spaces else None
-        self.config = None
-
-    @classmethod
-    def load(cls, path: str | Path, algo: str | None = None) -> "ModelPredictor":
-        import torch
-
-        path = Path(path)
-        algo = algo or _algo_from_meta(path)
-        Algo = algorithm_class(algo)
-        torch.set_num_threads(min(torch.get_num_threads(), 2))
-        return cls(Algo.load(path, device="cpu"), algo)
-
-    def reset(self, config: ScenarioConfig, seed=None) -> None:
-        """New episode; ``seed`` (int or SeedSequence) seeds torch's sampling for stochastic actions."""
-        import torch
-
-        self.config = config
-        if seed is not None:
-            entropy = seed.generate_state(1)[0] if isinstance(seed, np.random.SeedSequence) else seed
-            torch.manual_seed(int(entropy))
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        k = observation
-        obs = {"obs": k.observations, "action_mask": k.action_masks.astype(np.float32)}
-        if self._state_shape is not None:  # only the critic reads it: zeros, of the trained shape
-            obs["state"] = np.zeros((k.n_uavs, *self._state_shape), dtype=np.float32)
-        if self.recurrent:
-            if episode_start is None:
-                episode_start = np.zeros(k.n_uavs, dtype=bool)
-            actions, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
-        else:
-            actions, _ = self.model.predict(obs, deterministic=deterministic)
-        ok = k.action_masks[np.arange(k.n_uavs), actions].astype(bool)
-        return np.where(ok, actions, 0), state
+    return PolicyPredictor(model.policy, algo, registry.get(algo).recurrent, obs_size)
 
 
-def _algo_from_meta(path: Path) -> str:
-    meta = path.with_suffix(".json")
-    if meta.exists():
-        return json.loads(meta.read_text())["algo"]
-    for algo in ALGORITHMS:
-        if re.search(rf"(^|__|/){algo}($|__|\.)", str(path)):
-            return algo
-    raise UsageError(f"cannot tell the algorithm of {path}; pass it explicitly")
+EVAL_METRICS = ("episode_reward", "observation_rate", "exploration_rate", "colocated_fraction", "distinct_cells",
+                "uavs_per_observed_target")
 
 
-def evaluate_model(model, algo: str, config: ScenarioConfig, seeds, deterministic: bool = True) -> dict[str, float]:
-    """Mean episode reward per UAV, observation and exploration rate over ``seeds``."""
-    from uav_marl.evaluation import EpisodeTask, run_episode
-
-    import torch
-
-    predictor = ModelPredictor(model, algo)
-    rows = []
-    rng_state = torch.get_rng_state()  # evaluation seeds its own sampling; training's is untouched
-    try:
-        for seed in seeds:
-            task = EpisodeTask(algo, "train", config.n_uavs, int(seed), deterministic=deterministic)
-            rows.append(run_episode(task, predictor, config=config))
-    finally:
-        torch.set_rng_state(rng_state)
-    return {
-        "episode_reward": float(np.mean([r["mean_uav_return"] for r in rows])),
-        "observation_rate": float(np.mean([r["observation_rate"] for r in rows])),
-        "exploration_rate": float(np.mean([r["exploration_rate"] for r in rows])),
-    }
+def evaluate_policy(predictor, algo: str, config: ScenarioConfig, seeds: Sequence[int],
+                    action_mode: str) -> dict[str, float]:
+    """Means over the episodes of ``seeds`` (run in lockstep): return per UAV, rates, diagnostics."""
+    rows = run_episodes(predictor, config, seeds, method=algo, action_mode=action_mode)
+    out = {"episode_reward": float(np.mean([r["mean_uav_return"] for r in rows]))}
+    for key in EVAL_METRICS[1:]:
+        out[key] = float(np.nanmean([r[key] for r in rows]))
+    return out
 
 
 # ---------------------------------------------------------------------------------- runs
-CURVE_FIELDS = ("env_steps", "agent_steps", "episode_reward", "observation_rate", "exploration_rate", "wall_seconds")
+CURVE_FIELDS = ("env_steps", "agent_steps", "source", "action_mode", "episodes", "episode_reward",
+                "observation_rate", "exploration_rate", "entropy", "wall_seconds")
+#: ``source`` of a learning-curve row: periodic evaluation on fixed seeds, or the training rollouts.
+CURVE_SOURCES = ("eval", "rollout")
 
 
 def run_name(scenario: str, algo: str, seed: int) -> str:
@@ -258,6 +193,22 @@ class RunSpec:
     final_eval_episodes: int = 10
     checkpoint_every: int = 10_000  # environment steps
     overrides: dict[str, Any] = dataclasses.field(default_factory=dict)  # ScenarioConfig fields
+    eval_modes: tuple[str, ...] = ACTION_MODES
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        registry.get(self.algo)
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {self.scenario!r}; choose from {', '.join(SCENARIOS)}")
+        for name in ("timesteps", "eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name.replace('_', '-')} must be an integer >= 1, got {value!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        for mode in self.eval_modes:
+            if mode not in ACTION_MODES:
+                raise ValueError(f"action mode must be one of {', '.join(ACTION_MODES)}, got {mode!r}")
 
     @property
     def directory(self) -> Path:
@@ -268,140 +219,208 @@ class RunSpec:
         return config.replace(**self.overrides) if self.overrides else config
 
 
-def _callbacks(spec: RunSpec, config: ScenarioConfig, params: TrainParams, start_steps: int, bar, curve_path: Path):
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    n_uavs = config.n_uavs
-    eval_seeds = [EVAL_SEED_BASE + k for k in range(spec.eval_episodes)]
-    ckpt_dir = spec.directory / "checkpoints"
-
-    class RunCallback(BaseCallback):
-        """Progress bar, periodic evaluation (learning curve) and checkpoints, in env steps."""
-
-        def __init__(self):
-            super().__init__()
-            self.next_eval = (start_steps // spec.eval_every + 1) * spec.eval_every
-            self.next_ckpt = (start_steps // spec.checkpoint_every + 1) * spec.checkpoint_every
-            self.started = time.perf_counter()
-
-        def _on_step(self) -> bool:
-            env_steps = self.num_timesteps // n_uavs
-            bar.n = min(env_steps, spec.timesteps)
-            bar.set_postfix(agent_steps=self.num_timesteps, refresh=False)
-            bar.refresh()
-            if env_steps >= self.next_eval:
-                self.next_eval += spec.eval_every
-                self.evaluate(env_steps)
-            if env_steps >= self.next_ckpt:
-                self.next_ckpt += spec.checkpoint_every
-                save_checkpoint(self.model, ckpt_dir, env_steps)
-            return True
-
-        def _on_rollout_start(self) -> None:
-            # After each update and before the next forward pass (a NaN policy would crash it).
-            loss = self.model.logger.name_to_value.get("train/loss")
-            if loss is not None and not math.isfinite(loss):
-                raise FloatingPointError(f"training loss became {loss} at {self.num_timesteps // n_uavs} env steps")
-
-        def evaluate(self, env_steps: int) -> dict[str, float]:
-            m = evaluate_model(self.model, spec.algo, config, eval_seeds)
-            row = {"env_steps": env_steps, "agent_steps": env_steps * n_uavs, **m,
-                   "wall_seconds": time.perf_counter() - self.started}
-            _append_curve(curve_path, row)
-            if hasattr(self, "on_evaluation"):
-                self.on_evaluation(env_steps, m)
-            return m
-
-    return RunCallback()
+def _mean(values) -> float:
+    return float(np.mean(values)) if len(values) else float("nan")
 
 
-def _append_curve(path: Path, row: dict[str, Any]) -> None:
+class RunCallback(BaseCallback):
+    """Progress bar, learning curve (periodic evaluation in each action mode, and the training
+    rollouts' own episodes), checkpoints and the NaN guard, all counted in environment steps.
+
+    ``listeners``: callables ``(env_steps, {mode: metrics})`` told of every evaluation (the
+    tuner's pruning); they may raise to stop training.
+    """
+
+    def __init__(self, spec: RunSpec, config: ScenarioConfig, start_steps: int, curve_path: Path, bar=None,
+                 listeners: Sequence[Callable[[int, dict], None]] = ()):
+        super().__init__()
+        self.spec, self.config, self.curve_path, self.bar = spec, config, curve_path, bar
+        self.n_uavs = config.n_uavs
+        self.listeners = list(listeners)
+        self.eval_seeds = [EVAL_SEED_BASE + k for k in range(spec.eval_episodes)]
+        self.next_eval = (start_steps // spec.eval_every + 1) * spec.eval_every
+        self.next_ckpt = (start_steps // spec.checkpoint_every + 1) * spec.checkpoint_every
+        self.started = time.perf_counter()
+        self._episodes: list[dict[str, float]] = []
+
+    def _on_step(self) -> bool:
+        env_steps = self.num_timesteps // self.n_uavs
+        if self.bar is not None:
+            self.bar.n = min(env_steps, self.spec.timesteps)
+            self.bar.set_postfix(agent_steps=self.num_timesteps, refresh=False)
+            self.bar.refresh()
+        for info in self.locals.get("infos", ()):
+            m = info.get("episode_metrics")
+            if m is not None:
+                self._episodes.append(m)
+        if env_steps >= self.next_eval:
+            self.next_eval += self.spec.eval_every
+            self.evaluate(env_steps)
+        if env_steps >= self.next_ckpt:
+            self.next_ckpt += self.spec.checkpoint_every
+            save_checkpoint(self.model, self.spec.directory / "checkpoints", env_steps)
+        return True
+
+    def _on_rollout_start(self) -> None:
+        # After each update and before the next forward pass (a NaN policy would crash it).
+        loss = self.model.logger.name_to_value.get("train/loss")
+        if loss is not None and not math.isfinite(loss):
+            raise FloatingPointError(f"training loss became {loss} at {self.num_timesteps // self.n_uavs} env steps")
+
+    def _on_rollout_end(self) -> None:
+        if not self._episodes:
+            return
+        episodes, self._episodes = self._episodes, []
+        env_steps = self.num_timesteps // self.n_uavs
+        entropy_loss = self.model.logger.name_to_value.get("train/entropy_loss")
+        row = {"env_steps": env_steps, "agent_steps": self.num_timesteps, "source": "rollout",
+               "action_mode": "sample", "episodes": len(episodes) // self.n_uavs,
+               "entropy": float("nan") if entropy_loss is None else -float(entropy_loss),
+               "wall_seconds": time.perf_counter() - self.started}
+        for key in ("episode_reward", "observation_rate", "exploration_rate"):
+            row[key] = _mean([e[key] for e in episodes])
+        append_curve(self.curve_path, row)
+
+    def evaluate(self, env_steps: int) -> dict[str, dict[str, float]]:
+        predictor = policy_predictor(self.model, self.spec.algo, self.config.obs_size)
+        results = {}
+        for mode in self.spec.eval_modes:
+            m = evaluate_policy(predictor, self.spec.algo, self.config, self.eval_seeds, mode)
+            results[mode] = m
+            append_curve(self.curve_path, {
+                "env_steps": env_steps, "agent_steps": env_steps * self.n_uavs, "source": "eval",
+                "action_mode": mode, "episodes": len(self.eval_seeds), "entropy": float("nan"),
+                "wall_seconds": time.perf_counter() - self.started, **m})
+        for listener in self.listeners:
+            listener(env_steps, results)
+        return results
+
+
+def append_curve(path: Path, row: dict[str, Any]) -> None:
+    """One learning-curve row, appended and flushed (a header first in a new file)."""
     import csv
 
-    new = not path.exists()
+    new = not path.exists() or path.stat().st_size == 0
     with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
+        w = csv.DictWriter(f, fieldnames=CURVE_FIELDS, lineterminator="\n")
         if new:
             w.writeheader()
-        w.writerow({k: row[k] for k in CURVE_FIELDS})
+        w.writerow({k: row.get(k, "") for k in CURVE_FIELDS})
 
 
 def save_checkpoint(model, directory: Path, env_steps: int) -> Path:
-    """``model_{env_steps}.zip`` (+ the reward normaliser), written then renamed into place."""
+    """``model_{env_steps}.zip`` (+ the reward normaliser), each written then renamed into place;
+    the normaliser first, so a checkpoint that exists always has its normaliser."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f"model_{env_steps:09d}.zip"
-    tmp = directory / f".tmp_model_{env_steps:09d}.zip"
-    model.save(tmp)
     env = model.get_env()
     if isinstance(env, VecNormalize):
-        env.save(directory / f".tmp_vecnormalize_{env_steps:09d}.pkl")
-        (directory / f".tmp_vecnormalize_{env_steps:09d}.pkl").replace(directory / f"vecnormalize_{env_steps:09d}.pkl")
+        tmp_norm = directory / f".tmp_vecnormalize_{env_steps:09d}.pkl"
+        env.save(tmp_norm)
+        tmp_norm.replace(directory / f"vecnormalize_{env_steps:09d}.pkl")
+    tmp = directory / f".tmp_model_{env_steps:09d}.zip"
+    model.save(tmp)
     tmp.replace(path)
     return path
 
 
+def checkpoints(directory: Path) -> list[tuple[Path, int]]:
+    """The run's checkpoints, newest first."""
+    found = []
+    for path in directory.glob("model_*.zip"):
+        try:
+            found.append((path, int(path.stem.split("_")[1])))
+        except (IndexError, ValueError):
+            continue
+    return sorted(found, key=lambda c: -c[1])
+
+
 def latest_checkpoint(directory: Path) -> tuple[Path, int] | None:
-    found = sorted(directory.glob("model_*.zip"))
-    if not found:
-        return None
-    path = found[-1]
-    return path, int(path.stem.split("_")[1])
+    found = checkpoints(directory)
+    return found[0] if found else None
+
+
+def _load_checkpoint(run_dir: Path, algo: str, venv, normalize: bool, device: str):
+    """The newest checkpoint that loads (with its normaliser when the run normalises rewards);
+    damaged ones are reported and skipped. Returns ``(model, env_steps, venv)`` or ``None``."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    for path, steps in checkpoints(run_dir / "checkpoints"):
+        norm = run_dir / "checkpoints" / f"vecnormalize_{steps:09d}.pkl"
+        if normalize and not norm.exists():
+            print(f"{run_dir.name}: checkpoint at {steps} env steps has no normaliser ({norm.name}); "
+                  "falling back to an earlier one", file=sys.stderr)
+            continue
+        try:
+            env = VecNormalize.load(norm, venv.venv) if normalize else venv
+            model = registry.get(algo).algorithm_class().load(path, env=env, device=device)
+        except Exception as exc:  # a truncated or corrupted file
+            print(f"{run_dir.name}: checkpoint {path.name} does not load ({type(exc).__name__}); "
+                  "falling back to an earlier one", file=sys.stderr)
+            continue
+        return model, steps, env
+    return None
 
 
 def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, progress: bool = True,
-          on_evaluation: Callable[[int, dict], None] | None = None, threads: int | None = None):
-    """Train one run; returns the final evaluation (``final_eval_episodes`` deterministic episodes)."""
-    import torch
-    from stable_baselines3.common.vec_env import VecNormalize
+          on_evaluation: Callable[[int, dict], None] | None = None, threads: int | None = 1):
+    """Train one run; returns the final evaluation ``{action_mode: metrics}``
+    (``final_eval_episodes`` episodes on fixed seeds in each mode).
+
+    ``threads``: torch / BLAS threads of this process (default 1; ``None`` leaves them as they are).
+    """
     from tqdm import tqdm
 
-    if threads:
-        torch.set_num_threads(threads)
+    if threads is not None:
+        limit_threads(threads)
     params = check_train_params(spec.algo, spec.params)
     config = spec.config()
     run_dir = spec.directory
     final_path = run_dir / "model.zip"
     curve_path = run_dir / "learning_curve.csv"
+    meta_path = run_dir / "run.json"
     if run_dir.exists() and not resume and any(run_dir.iterdir()):
         raise UsageError(f"{run_dir} exists; pass --resume to continue it or choose another --out/--seed")
+    if resume and meta_path.exists():
+        _check_same_run(meta_path, spec, params)
+    if resume and final_path.exists() and (run_dir / "final_eval.json").exists():
+        print(f"{run_dir}: already finished")
+        return json.loads((run_dir / "final_eval.json").read_text())
     run_dir.mkdir(parents=True, exist_ok=True)
     n_uavs = config.n_uavs
 
     venv = make_training_env(config, spec.algo, params)
     start_steps = 0
-    checkpoint = latest_checkpoint(run_dir / "checkpoints") if resume else None
-    if resume and final_path.exists():
-        print(f"{run_dir}: already finished")
-        return json.loads((run_dir / "final_eval.json").read_text())
-    if checkpoint is not None:
-        path, start_steps = checkpoint
-        Algo = algorithm_class(spec.algo)
-        norm = run_dir / "checkpoints" / f"vecnormalize_{start_steps:09d}.pkl"
-        if isinstance(venv, VecNormalize) and norm.exists():
-            venv = VecNormalize.load(norm, venv.venv)
-        model = Algo.load(path, env=venv, device="cpu")
+    loaded = _load_checkpoint(run_dir, spec.algo, venv, params.normalize_reward, spec.device) if resume else None
+    if loaded is not None:
+        model, start_steps, venv = loaded
         _truncate_curve(curve_path, start_steps)
         print(f"resuming {run_dir.name} from {start_steps} env steps")
     else:
+        if resume and checkpoints(run_dir / "checkpoints"):
+            raise UsageError(f"{run_dir}: no checkpoint loads; remove {run_dir} to start the run again")
         if curve_path.exists():
             curve_path.unlink()
-        model = build_model(spec.algo, venv, params, seed=spec.seed)
-    meta = {
-        "algo": spec.algo, "scenario": spec.scenario, "seed": spec.seed, "timesteps_env": spec.timesteps,
-        "timesteps_agent": spec.timesteps * n_uavs, "config": config.to_dict(), "params": dataclasses.asdict(params),
-        "command_line": command_line or shlex.join(sys.argv),
-        "versions": _versions(),
-    }
-    (run_dir / "run.json").write_text(json.dumps(meta, indent=2))
+        model = build_model(spec.algo, venv, params, seed=spec.seed, device=spec.device)
+    if not meta_path.exists():
+        meta = {
+            "algo": spec.algo, "scenario": spec.scenario, "seed": spec.seed, "timesteps_env": spec.timesteps,
+            "timesteps_agent": spec.timesteps * n_uavs, "rollout_env_steps": params.n_envs * params.n_steps,
+            "eval_modes": list(spec.eval_modes), "config": config.to_dict(), "params": dataclasses.asdict(params),
+            "command_line": command_line or shlex.join(sys.argv), "versions": _versions(),
+        }
+        _write_json(meta_path, meta)
 
     bar = tqdm(total=spec.timesteps, initial=start_steps, desc=f"{spec.algo} seed {spec.seed}", unit="env step",
                disable=not progress)
-    callback = _callbacks(spec, config, params, start_steps, bar, curve_path)
-    if on_evaluation is not None:
-        callback.on_evaluation = on_evaluation
-    remaining = max(spec.timesteps - start_steps, 0) * n_uavs
+    callback = RunCallback(spec, config, start_steps, curve_path, bar,
+                                 listeners=[on_evaluation] if on_evaluation else [])
+    # Whole rollouts: SB3 stops after the rollout that reaches the budget; ask for exactly that.
+    per_rollout = params.n_envs * params.n_steps
+    target = -(-spec.timesteps // per_rollout) * per_rollout
+    remaining = max(target - start_steps, 0) * n_uavs
     try:
         if start_steps == 0:
             callback.init_callback(model)
@@ -411,22 +430,73 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
                         progress_bar=False)
     finally:
         bar.close()
-    final = final_evaluation(model, spec.algo, config, spec.final_eval_episodes)
-    model.save(run_dir / ".model.tmp.zip")
-    (run_dir / ".model.tmp.zip").replace(final_path)
-    (run_dir / "model.json").write_text(json.dumps({"algo": spec.algo, "scenario": spec.scenario, "seed": spec.seed}))
-    (run_dir / "final_eval.json").write_text(json.dumps(final, indent=2))
+    final = final_evaluation(model, spec.algo, config, spec.final_eval_episodes, spec.eval_modes)
+    tmp = run_dir / ".model.tmp.zip"
+    model.save(tmp)
+    tmp.replace(final_path)
+    export_run_policy(model, spec, config, params, final)
+    _write_json(run_dir / "final_eval.json", final)
     venv.close()
     return final
 
 
-def final_evaluation(model, algo: str, config: ScenarioConfig, episodes: int) -> dict[str, float]:
-    """Deterministic actions (the headline numbers) and, beside them, sampled actions."""
-    seeds = [EVAL_SEED_BASE + 1000 + k for k in range(episodes)]
-    final = evaluate_model(model, algo, config, seeds, deterministic=True)
-    sampled = evaluate_model(model, algo, config, seeds, deterministic=False)
-    final.update({f"stochastic_{k}": v for k, v in sampled.items()})
-    return final
+def _check_same_run(meta_path: Path, spec: RunSpec, params: TrainParams) -> None:
+    """A resume must continue the run that was started: same algorithm, scenario, parameters."""
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UsageError(f"{meta_path} cannot be read ({exc}); remove the run folder to start again") from None
+    saved = meta.get("params", {})
+    ours = dataclasses.asdict(params)
+    changed = sorted(k for k in ours if k in saved and saved[k] != ours[k])
+    if meta.get("algo") != spec.algo or meta.get("scenario") != spec.scenario or changed:
+        raise UsageError(f"{meta_path.parent} was started with other settings "
+                         f"({', '.join(changed) or 'algorithm/scenario'}); resume it with the same ones")
+    if meta.get("timesteps_env") != spec.timesteps:
+        raise UsageError(f"{meta_path.parent} was started for {meta.get('timesteps_env')} environment steps; "
+                         f"resume it with --timesteps {meta.get('timesteps_env')} (or omit --timesteps)")
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    tmp.replace(path)
+
+
+def export_run_policy(model, spec: RunSpec, config: ScenarioConfig, params: TrainParams, final: dict) -> Path:
+    """The run's policy in the shipped format (``policy.pt`` + ``policy.json`` in the run folder)."""
+    from uav_marl.policies import export_policy
+
+    method = registry.get(spec.algo)
+    meta = {"method": spec.algo, "algo": spec.algo, "recurrent": method.recurrent, "centralised": method.centralised,
+            "obs_size": config.obs_size, "params": dataclasses.asdict(params), "scenario": spec.scenario,
+            "seed": spec.seed, "timesteps_env": spec.timesteps, "run": spec.directory.name, "final_eval": final}
+    pt, _ = export_policy(model.policy, spec.directory / "policy", meta)
+    return pt
+
+
+def ship_run(run_dir: Path, algo: str, seed: int, target_dir: Path | None = None) -> Path:
+    """Copy a finished run's shipped-format policy to ``models/<algo>/seed_<seed>.{pt,json}``."""
+    import shutil
+
+    target = (target_dir or models_dir()) / algo / f"seed_{seed}"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    for suffix in (".pt", ".json"):
+        src = run_dir / f"policy{suffix}"
+        if not src.exists():
+            raise UsageError(f"{run_dir} has no {src.name}; is the run finished?")
+        tmp = target.with_name(f".{target.name}{suffix}.tmp")
+        shutil.copyfile(src, tmp)
+        tmp.replace(target.with_suffix(suffix))
+    return target.with_suffix(".json")
+
+
+def final_evaluation(model, algo: str, config: ScenarioConfig, episodes: int,
+                     modes: Sequence[str] = ACTION_MODES) -> dict[str, dict[str, float]]:
+    """``{action_mode: metrics}`` over ``episodes`` fixed seeds (``FINAL_SEED_BASE + k``)."""
+    seeds = [FINAL_SEED_BASE + k for k in range(episodes)]
+    predictor = policy_predictor(model, algo, config.obs_size)
+    return {mode: evaluate_policy(predictor, algo, config, seeds, mode) for mode in modes}
 
 
 def _truncate_curve(path: Path, env_steps: int) -> None:
@@ -438,7 +508,7 @@ def _truncate_curve(path: Path, env_steps: int) -> None:
     df = pd.read_csv(path)
     df = df[df["env_steps"] <= env_steps]
     tmp = path.with_name(f".{path.name}.tmp")
-    df.to_csv(tmp, index=False)
+    df.to_csv(tmp, index=False, lineterminator="\n")
     tmp.replace(path)
 
 
@@ -455,52 +525,49 @@ def _versions() -> dict[str, str]:
 
 
 # ---------------------------------------------------------------------------------- commands
-def _load_params_arg(path: str | None, algo: str) -> dict[str, Any]:
+def _train(args) -> None:
     from uav_marl.evaluation import load_params_file
 
-    return load_params_file(path, [algo]).get(algo, {}) if path else {}
-
-
-def _train(args) -> None:
-    from uav_marl.config import SCENARIOS
-
-    if args.algo not in ALGORITHMS:
-        raise UsageError(f"unknown algorithm {args.algo!r}; choose from {', '.join(ALGORITHMS)}")
-    if args.scenario not in SCENARIOS:
-        raise UsageError(f"unknown scenario {args.scenario!r}; choose from {', '.join(SCENARIOS)}")
-    if args.timesteps < 1:
-        raise UsageError(f"--timesteps must be >= 1 (environment steps), got {args.timesteps}")
-    params = _load_params_arg(args.params, args.algo)
+    params = load_params_file(args.params, [args.algo]).get(args.algo, {}) if args.params else {}
     check_train_params(args.algo, params)
-    spec = RunSpec(args.algo, args.scenario, args.seed, args.timesteps, args.out, params,
+    timesteps = args.timesteps
+    run_json = Path(args.out) / run_name(args.scenario, args.algo, args.seed) / "run.json"
+    if timesteps is None:
+        timesteps = 100_000
+        if args.resume and run_json.exists():  # resume what was started
+            saved = json.loads(run_json.read_text())
+            timesteps, params = saved["timesteps_env"], params or {
+                k: v for k, v in saved["params"].items() if k in {f.name for f in dataclasses.fields(TrainParams)}}
+    spec = RunSpec(args.algo, args.scenario, args.seed, timesteps, args.out, params,
                    eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                   checkpoint_every=args.checkpoint_every)
+                   checkpoint_every=args.checkpoint_every, device=args.device)
     final = train(spec, resume=args.resume, threads=args.threads)
-    print(f"{spec.directory}: episode reward per UAV {final['episode_reward']:.1f}, observation rate "
-          f"{final['observation_rate']:.3f}, exploration rate {final['exploration_rate']:.3f} "
-          f"({spec.final_eval_episodes} deterministic episodes)")
+    for mode, m in final.items():
+        print(f"{spec.directory} [{mode}]: episode reward per UAV {m['episode_reward']:.1f}, observation rate "
+              f"{m['observation_rate']:.3f}, exploration rate {m['exploration_rate']:.3f} "
+              f"({spec.final_eval_episodes} episodes)")
     if args.ship:
-        import shutil
-
-        target = Path("results/models") / f"{args.algo}.zip"
-        target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(spec.directory / "model.zip", target)
-        target.with_suffix(".json").write_text(json.dumps({"algo": args.algo, "run": spec.directory.name, **final}, indent=2))
-        print(f"shipped as {target}")
+        target = ship_run(spec.directory, args.algo, args.seed)
+        print(f"shipped as {target} (+ .pt)")
 
 
 def add_commands(sub) -> None:
-    t = sub.add_parser("train", help="train IPPO / recurrent IPPO / MAPPO / recurrent MAPPO")
-    t.add_argument("--algo", required=True, help=f"one of {', '.join(ALGORITHMS)}")
-    t.add_argument("--scenario", default="train")
-    t.add_argument("--timesteps", type=int, default=100_000, help="environment steps (each = n_uavs agent steps)")
+    t = sub.add_parser("train", help="train IPPO / recurrent IPPO / MAPPO / recurrent MAPPO",
+                       description="Train a learned method with parameter sharing on a scenario.",
+                       epilog="example: uav-marl train --algo mappo --timesteps 100000 --seed 0 --ship")
+    t.add_argument("--algo", required=True, choices=registry.names("learned"), help="learned method")
+    t.add_argument("--scenario", default="train", choices=list(SCENARIOS))
+    t.add_argument("--timesteps", type=int, default=None,
+                   help="environment steps (each = n_uavs agent steps); default 100000, or the run's own on --resume")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--out", default="results/runs")
+    t.add_argument("--out", default="results/runs", help="folder of run folders")
     t.add_argument("--params", default=None, help="JSON file of TrainParams (e.g. from uav-marl tune)")
     t.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     t.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
     t.add_argument("--eval-episodes", type=int, default=5)
     t.add_argument("--checkpoint-every", type=int, default=10_000, help="environment steps")
-    t.add_argument("--threads", type=int, default=None, help="torch threads")
-    t.add_argument("--ship", action="store_true", help="copy the final model to results/models/ALGO.zip")
+    t.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")
+    t.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"),
+                   help="torch device (auto = CUDA when torch sees it)")
+    t.add_argument("--ship", action="store_true", help="copy the final policy to results/models/ALGO/seed_SEED")
     t.set_defaults(func=_train)

@@ -27,9 +27,15 @@ MASKED_LOGIT = -1e8
 
 
 class WindowCNN(BaseFeaturesExtractor):
-    """Reads ``obs["obs"]`` (3, L_o, L_o); keeps ``obs["action_mask"]`` for the masked policy."""
+    """Reads ``obs["obs"]`` (3, L_o, L_o): two 3x3 convolutions, then ``fc_layers`` fully
+    connected layers of ``features_dim`` units; keeps ``obs["action_mask"]`` for the masked policy.
 
-    def __init__(self, observation_space: spaces.Dict, features_dim: int = 128, channels: int = 32):
+    With ``fc_layers=2`` and an empty ``net_arch`` this is the paper's network (CNN, two fully
+    connected layers, then the softmax or, for the recurrent variants, the recurrent layer).
+    """
+
+    def __init__(self, observation_space: spaces.Dict, features_dim: int = 128, channels: int = 32,
+                 fc_layers: int = 1):
         super().__init__(observation_space, features_dim)
         c, w, h = observation_space["obs"].shape
         self.cnn = nn.Sequential(
@@ -39,7 +45,7 @@ class WindowCNN(BaseFeaturesExtractor):
         )
         with th.no_grad():
             n_flat = self.cnn(th.zeros(1, c, w, h)).shape[1]
-        self.linear = nn.Sequential(nn.Linear(n_flat, features_dim), nn.ReLU())
+        self.linear = _fully_connected(n_flat, features_dim, fc_layers)
         self.action_mask: th.Tensor | None = None
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
@@ -47,10 +53,19 @@ class WindowCNN(BaseFeaturesExtractor):
         return self.linear(self.cnn(observations["obs"]))
 
 
-class StateCNN(BaseFeaturesExtractor):
-    """Reads ``obs["state"]`` (4, W, H): the centralised critic's input."""
+def _fully_connected(n_in: int, width: int, layers: int) -> nn.Sequential:
+    modules: list[nn.Module] = []
+    for k in range(max(layers, 1)):
+        modules += [nn.Linear(n_in if k == 0 else width, width), nn.ReLU()]
+    return nn.Sequential(*modules)
 
-    def __init__(self, observation_space: spaces.Dict, features_dim: int = 128, channels: int = 8, pooled: int = 5):
+
+class StateCNN(BaseFeaturesExtractor):
+    """Reads ``obs["state"]`` (4, W, H): the centralised critic's input (strided 3x3
+    convolutions, adaptive pooling to ``pooled`` x ``pooled``, ``fc_layers`` fully connected)."""
+
+    def __init__(self, observation_space: spaces.Dict, features_dim: int = 128, channels: int = 8,
+                 pooled: int = 5, fc_layers: int = 1):
         super().__init__(observation_space, features_dim)
         c = observation_space["state"].shape[0]
         self.cnn = nn.Sequential(
@@ -58,28 +73,33 @@ class StateCNN(BaseFeaturesExtractor):
             nn.Conv2d(channels, 2 * channels, 3, stride=2, padding=1), nn.ReLU(),
             nn.AdaptiveAvgPool2d(pooled), nn.Flatten(),
         )
-        self.linear = nn.Sequential(nn.Linear(2 * channels * pooled * pooled, features_dim), nn.ReLU())
+        self.linear = _fully_connected(2 * channels * pooled * pooled, features_dim, fc_layers)
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
         return self.linear(self.cnn(observations["state"]))
 
 
 class _MaskedLogits:
-    """Mixin: masks the logits with the action mask the actor's extractor just read, and builds
-    the critic's extractor from ``critic_extractor_class`` when features are not shared."""
+    """Mixin: masks the logits with the action mask the actor's extractor just read, and gives the
+    critic an extractor of its own class (``critic_extractor_class``) when features are not shared.
+
+    The critic's extractor is set in ``_build``, where SB3 builds the networks and the optimizer.
+    """
 
     def __init__(self, *args, critic_extractor_class=None, critic_extractor_kwargs=None, **kwargs):
         self._critic_extractor = (critic_extractor_class, dict(critic_extractor_kwargs or {}))
-        self._extractors_made = 0
         super().__init__(*args, **kwargs)
 
-    def make_features_extractor(self) -> BaseFeaturesExtractor:
-        self._extractors_made += 1
+    def _build(self, lr_schedule) -> None:
         cls, kwargs = self._critic_extractor
-        if self._extractors_made == 2 and cls is not None:  # the second one is the critic's
-            kwargs = {"features_dim": self.features_extractor_kwargs.get("features_dim", 128), **kwargs}
-            return cls(self.observation_space, **kwargs)
-        return super().make_features_extractor()
+        if cls is not None:
+            if self.share_features_extractor:
+                raise ValueError("critic_extractor_class needs share_features_extractor=False")
+            self.vf_features_extractor = cls(self.observation_space, **kwargs)
+            if self.vf_features_extractor.features_dim != self.features_dim:
+                raise ValueError("the critic's extractor must output as many features as the actor's "
+                                 f"({self.vf_features_extractor.features_dim} != {self.features_dim})")
+        super()._build(lr_schedule)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -101,3 +121,212 @@ class MaskedActorCriticPolicy(_MaskedLogits, MultiInputActorCriticPolicy):
 
 class MaskedRecurrentActorCriticPolicy(_MaskedLogits, RecurrentMultiInputActorCriticPolicy):
     """sb3-contrib RecurrentPPO policy (LSTM; the paper used a GRU) with masked logits."""
+
+
+# ---------------------------------------------------------------------------------- inference
+#: Version tag of the shipped policy format (weights + JSON, no pickles).
+POLICY_FORMAT = "uav-marl-policy/1"
+#: State-dict prefixes of the critic: not shipped, not needed to act.
+CRITIC_PREFIXES = ("vf_features_extractor.", "mlp_extractor.value_net.", "value_net.", "lstm_critic.", "critic.")
+
+
+def policy_kwargs(params, centralised: bool = False, recurrent: bool = False, inference: bool = False) -> dict:
+    """SB3 ``policy_kwargs`` for the masked policies from ``TrainParams``-like ``params``.
+
+    ``params.layout``: ``"paper"`` = CNN, two fully connected layers of ``hidden`` units inside the
+    extractor, an empty ``net_arch`` (so the LSTM of the recurrent variants comes after the fully
+    connected layers, where the paper puts its GRU); ``"sb3"`` = CNN, one linear layer of
+    ``features_dim``, the LSTM, then ``net_arch`` = two layers of ``hidden`` (three fully
+    connected layers in all). ``inference=True`` builds the actor only, as the shipped models need
+    it: one window extractor shared with a (never used) critic.
+    """
+    if params.layout == "paper":
+        width, fc_layers, net = params.hidden, 2, []
+    else:
+        width, fc_layers, net = params.features_dim, 1, [params.hidden, params.hidden]
+    kwargs: dict[str, Any] = dict(
+        features_extractor_class=WindowCNN,
+        features_extractor_kwargs=dict(features_dim=width, channels=params.channels, fc_layers=fc_layers),
+        net_arch=dict(pi=list(net), vf=list(net)),
+        share_features_extractor=inference or not centralised,
+    )
+    if centralised and not inference:
+        kwargs.update(critic_extractor_class=StateCNN,
+                      critic_extractor_kwargs=dict(features_dim=width, fc_layers=fc_layers))
+    if recurrent:
+        kwargs.update(lstm_hidden_size=params.lstm_hidden, n_lstm_layers=1)
+    return kwargs
+
+
+def actor_observation_space(obs_size: int) -> spaces.Dict:
+    """What the actor reads: the ``(3, L_o, L_o)`` window and the 9 action-mask values."""
+    import numpy as np
+
+    return spaces.Dict({
+        "obs": spaces.Box(0.0, 1.0, (3, obs_size, obs_size), dtype=np.float32),
+        "action_mask": spaces.Box(0.0, 1.0, (9,), dtype=np.float32),
+    })
+
+
+class PolicyPredictor:
+    """A trained (masked) policy as a batched predictor for ``uav_marl.rollout``.
+
+    ``action_probabilities`` answers for any number of UAV rows at once, so the rollout steps many
+    episodes with one forward pass; the policy reads only each UAV's window and action mask, so it
+    runs on any scenario with the training ``obs_size`` (the paper's transfer test).
+    """
+
+    def __init__(self, policy, method: str, recurrent: bool, obs_size: int, info: dict | None = None):
+        self.policy = policy
+        self.method = method
+        self.recurrent = recurrent
+        self.obs_size = obs_size
+        self.info = dict(info or {})
+        self.rng = None
+
+    def initial_state(self, rows: int):
+        if not self.recurrent:
+            return None
+        lstm = self.policy.lstm_actor
+        shape = (lstm.num_layers, rows, lstm.hidden_size)
+        return th.zeros(shape), th.zeros(shape)
+
+    def action_probabilities(self, observations, masks, state=None, episode_start=None):
+        """``(rows, 9)`` action probabilities (unavailable actions 0) and the next recurrent state."""
+        import numpy as np
+
+        if observations.shape[-2:] != (self.obs_size, self.obs_size):
+            raise ValueError(f"{self.method} was trained on {self.obs_size}x{self.obs_size} windows, "
+                             f"got {observations.shape[-2]}x{observations.shape[-1]}")
+        obs = {"obs": th.as_tensor(observations, dtype=th.float32),
+               "action_mask": th.as_tensor(np.asarray(masks, dtype=np.float32))}
+        with th.no_grad():
+            if self.recurrent:
+                rows = len(observations)
+                if state is None:
+                    state = self.initial_state(rows)
+                starts = th.as_tensor(np.ones(rows) if episode_start is None else episode_start, dtype=th.float32)
+                dist, state = self.policy.get_distribution(obs, state, starts)
+            else:
+                dist = self.policy.get_distribution(obs)
+            probs = dist.distribution.probs.numpy().astype(np.float64)
+        return probs, state
+
+
+def export_policy(policy, path, meta: dict) -> tuple[Any, Any]:
+    """Ship ``policy``'s actor: ``path.pt`` (tensors only, loaded with ``weights_only=True``) and
+    ``path.json`` (``meta`` plus the format tag, the parameter count and the weights' SHA-256).
+
+    ``meta`` must hold ``method``, ``recurrent``, ``obs_size`` and ``params`` (a ``TrainParams``
+    dict). Both files are written to a temporary name and renamed into place.
+    """
+    import hashlib
+    import io
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    weights = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()
+               if not k.startswith(CRITIC_PREFIXES)}
+    buffer = io.BytesIO()
+    th.save(weights, buffer)
+    data = buffer.getvalue()
+    info = {"format": POLICY_FORMAT, **meta, "parameters": int(sum(v.numel() for v in weights.values())),
+            "sha256": hashlib.sha256(data).hexdigest()}
+    pt, js = path.with_suffix(".pt"), path.with_suffix(".json")
+    tmp_pt, tmp_js = pt.with_name(f".{pt.name}.tmp"), js.with_name(f".{js.name}.tmp")
+    tmp_pt.write_bytes(data)
+    tmp_js.write_text(json.dumps(info, indent=2, default=str) + "\n")
+    tmp_pt.replace(pt)
+    tmp_js.replace(js)
+    return pt, js
+
+
+def load_policy(path, expect_method: str | None = None, params_class=None) -> PolicyPredictor:
+    """A shipped policy (``.json`` + ``.pt``) as a ``PolicyPredictor``, checked before use.
+
+    Raises ``ValueError`` naming the file and what is wrong: not a policy file, another method than
+    ``expect_method``, weights that do not match their JSON (hash, shapes). Nothing is unpickled:
+    the weights load with ``torch.load(weights_only=True)``.
+    """
+    import hashlib
+    import io
+    import json
+    from pathlib import Path
+
+    from uav_marl import registry
+
+    path = Path(path)
+    js, pt = path.with_suffix(".json"), path.with_suffix(".pt")
+    try:
+        info = json.loads(js.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read policy file {js}: {exc}") from None
+    if not isinstance(info, dict) or info.get("format") != POLICY_FORMAT:
+        raise ValueError(f"{js} is not a uav-marl policy file (format {POLICY_FORMAT!r})")
+    method = info.get("method")
+    if expect_method is not None and method != expect_method:
+        raise ValueError(f"{js} holds a {method} policy, not {expect_method}")
+    try:
+        spec = registry.get(info.get("algo", method))
+    except ValueError as exc:
+        raise ValueError(f"{js}: {exc}") from None
+    if not spec.learned:
+        raise ValueError(f"{js}: {spec.name} is not a learned method")
+    try:
+        data = pt.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"cannot read policy weights {pt}: {exc}") from None
+    if hashlib.sha256(data).hexdigest() != info.get("sha256"):
+        raise ValueError(f"{pt} does not match {js.name} (SHA-256 differs): damaged or replaced")
+    params = (params_class or spec.params_class())(**info["params"])
+    obs_size = int(info["obs_size"])
+    policy = spec.policy_class()(actor_observation_space(obs_size), spaces.Discrete(9), lambda _: 0.0,
+                                 **policy_kwargs(params, spec.centralised, spec.recurrent, inference=True))
+    weights = th.load(io.BytesIO(data), weights_only=True, map_location="cpu")
+    try:
+        missing, unexpected = policy.load_state_dict(weights, strict=False)
+    except RuntimeError as exc:
+        raise ValueError(f"{pt}: weights do not fit the {spec.name} policy: {str(exc).splitlines()[0]}") from None
+    missing = [k for k in missing if not k.startswith(CRITIC_PREFIXES)]
+    if missing or unexpected:
+        raise ValueError(f"{pt}: weights do not fit the {spec.name} policy (missing {missing[:3]}, "
+                         f"unexpected {unexpected[:3]})")
+    policy.set_training_mode(False)
+    return PolicyPredictor(policy, info.get("name", method), spec.recurrent, obs_size, info)
+
+
+def load_sb3_policy(path, method: str, device: str = "cpu") -> PolicyPredictor:
+    """An SB3 ``.zip`` (a run's ``model.zip`` or a checkpoint) as a ``PolicyPredictor``, checked
+    against the method it is run as: algorithm class, window and action spaces, critic input.
+
+    SB3 zips carry pickles: load only files you trust (the shipped models use ``load_policy``).
+    """
+    from pathlib import Path
+
+    from uav_marl import registry
+
+    path = Path(path)
+    spec = registry.get(method)
+    if not spec.learned:
+        raise ValueError(f"{method} is a heuristic: it takes no model file")
+    if not path.is_file() or path.stat().st_size == 0:
+        raise ValueError(f"{path} is not a model file")
+    try:
+        model = spec.algorithm_class().load(path, device=device)
+    except Exception as exc:  # zipfile / pickle / SB3 errors: a damaged file or another algorithm
+        raise ValueError(f"cannot load {path} as a {method} model ({spec.algorithm_class().__name__}): "
+                         f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+    space = model.observation_space
+    keys = set(getattr(space, "spaces", {}))
+    if not {"obs", "action_mask"} <= keys or getattr(model.action_space, "n", None) != 9:
+        raise ValueError(f"{path} is not a uav-marl model (observation keys {sorted(keys) or space}, "
+                         f"action space {model.action_space})")
+    if ("state" in keys) != spec.centralised:
+        kind = "a centralised (MAPPO-style)" if "state" in keys else "an independent (IPPO-style)"
+        raise ValueError(f"{path} holds {kind} critic, not a {method} model")
+    if not isinstance(model.policy, spec.policy_class()):
+        raise ValueError(f"{path} holds a {type(model.policy).__name__}, not a {method} policy")
+    obs_size = int(space["obs"].shape[-1])
+    return PolicyPredictor(model.policy, method, spec.recurrent, obs_size, {"model": str(path)})

@@ -11,7 +11,9 @@ in place of SuperSuit's SB3 wrapper. It fixes the traps listed in ``shared/BASEL
   one generator state, being pickled clones);
 - ``action_masks()`` / ``env_method("action_masks")`` / ``has_attr`` answer from the latest infos
   (what sb3-contrib's ``MaskablePPO`` asks for);
-- every slot gets its own info dict.
+- every slot gets its own info dict;
+- at the end of an episode each slot's info carries ``episode_metrics`` (that UAV's return, the
+  team's observation and exploration rates): the training rollouts' own learning curve.
 
 Each slot's observation is a ``Dict``: ``obs`` (the ``(3, L_o, L_o)`` window), ``action_mask`` (9
 floats) and, for a centralised critic, ``state`` (the agent-specific global state ``(4, W, H)``).
@@ -74,10 +76,20 @@ class TrainingEnv(ParallelEnv):
 
     def reset(self, seed=None, options=None):
         obs, infos = self.env.reset(seed=seed, options=options)
+        self._returns = np.zeros(self.config.n_uavs)
         return self._dict_obs(obs, infos), infos
 
     def step(self, actions):
         obs, rewards, terms, truncs, infos = self.env.step(actions)
+        self._returns += np.fromiter(rewards.values(), dtype=np.float64, count=len(rewards))
+        if not self.env.agents:  # the episode ended: what the learner just collected, per slot
+            m = self.env.metrics()
+            for i, agent in enumerate(self.possible_agents):
+                infos[agent]["episode_metrics"] = {
+                    "episode_reward": float(self._returns[i]),  # this UAV's undiscounted return
+                    "observation_rate": m["observation_rate"],
+                    "exploration_rate": m["exploration_rate"],
+                }
         return self._dict_obs(obs, infos), rewards, terms, truncs, infos
 
     def metrics(self):

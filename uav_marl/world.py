@@ -14,6 +14,7 @@ controller run on the same episode seed meets the same targets.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -26,6 +27,53 @@ MOVES = np.array(
     [(0, 0), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)], dtype=np.int64
 )
 N_ACTIONS = len(MOVES)
+
+
+def episode_seed_sequence(seed: int | None) -> np.random.SeedSequence:
+    """The ``SeedSequence`` of the episode ``reset(seed=seed)`` starts (``None``: fresh entropy).
+
+    The PettingZoo env draws its first episode's entropy from ``default_rng(seed)``, and later
+    unseeded resets continue that stream; every other path that runs the episode of a seed (the
+    harness, batched rollouts) starts from this function, so both meet the same episode.
+    """
+    return np.random.SeedSequence(first_episode_entropy(np.random.default_rng(seed)))
+
+
+def first_episode_entropy(seed_rng: np.random.Generator) -> int:
+    return int(seed_rng.integers(0, 2**63 - 1))
+
+
+@dataclass(frozen=True)
+class TeamKnowledge:
+    """Every UAV's own knowledge at one step, stacked over UAVs (index ``i`` = ``uav_i``).
+
+    What a decentralised controller decides from: no target truth.
+
+    Attributes:
+        config: the scenario (known a priori: grid size, radii, sensor model, UAV count).
+        t: steps taken.
+        observations: ``(n, 3, L_o, L_o)`` local windows (the learned policies' input).
+        action_masks: ``(n, 9)`` int8, 1 = the move stays on the grid.
+        own_cells: ``(n, 2)`` each UAV's own cell ``(x, y)``.
+        neighbours: ``(n, n)`` bool, ``N_i,t`` (the UAVs ``i`` exchanged maps with this step).
+        probability: ``(n, W, H)`` fused target-probability maps ``P_i``.
+        search_status: ``(n, W, H)`` fused search-status maps ``E_i`` (step last sensed, 0 = never).
+        uav_locations: ``(n, W, H)`` fused UAV-location maps ``L_i``.
+    """
+
+    config: ScenarioConfig
+    t: int
+    observations: np.ndarray
+    action_masks: np.ndarray
+    own_cells: np.ndarray
+    neighbours: np.ndarray
+    probability: np.ndarray
+    search_status: np.ndarray
+    uav_locations: np.ndarray
+
+    @property
+    def n_uavs(self) -> int:
+        return self.config.n_uavs
 
 
 def disc_offsets(radius: float) -> np.ndarray:
@@ -255,6 +303,20 @@ class World:
     def probability(self) -> np.ndarray:
         return belief.probability_from_log_odds(self.log_odds)
 
+    def knowledge(self, observations: np.ndarray | None = None) -> TeamKnowledge:
+        """What each UAV knows now (copies), stacked over UAVs; ``observations`` if already built."""
+        return TeamKnowledge(
+            config=self.config,
+            t=self.t,
+            observations=self.observations() if observations is None else observations,
+            action_masks=self.masks.copy(),
+            own_cells=self.uav_positions.copy(),
+            neighbours=self.adjacency.copy(),
+            probability=self.probability(),
+            search_status=self.search_status.copy(),
+            uav_locations=self.uav_locations.copy(),
+        )
+
     # ------------------------------------------------------------------ metrics
     def target_observation_rates(self) -> np.ndarray:
         return self.target_observed_steps / float(max(self.t, 1))
@@ -266,3 +328,13 @@ class World:
     def exploration_rate(self) -> float:
         """``beta`` (9) with ``t`` in place of ``T``."""
         return float(self.coverage.sum() / (max(self.t, 1) * self.config.n_cells))
+
+    def metrics(self) -> dict:
+        """Observation rate, exploration rate, per-target rates and their std, over the steps taken."""
+        rates = self.target_observation_rates()
+        return {
+            "observation_rate": float(rates.mean()),
+            "exploration_rate": self.exploration_rate(),
+            "target_observation_rates": rates.copy(),
+            "observation_rate_std": float(rates.std()),
+        }

@@ -1,0 +1,193 @@
+"""One registry of methods: every list of methods in the suite reads it.
+
+An entry (``MethodSpec``) says what a method is: its name and kind (``heuristic`` or ``learned``),
+its parameter class, its Optuna sampler, how to build its predictor and, for a learned method, the
+SB3 algorithm class, the policy class, whether the critic is centralised and whether the policy is
+recurrent. Classes are named by *entry points* (``"package.module:attribute"``), resolved when
+used, as Gymnasium's ``register`` does: the registry sits low in the import order (just above
+``config``) and still names the high layers' classes without importing them.
+
+The command line's ``choices``, the harness, ``tune``, the experiments' order and the tests'
+parametrisation all come from here. Adding a method::
+
+    from uav_marl.registry import register
+
+    register("my-ctrl", kind="heuristic", predictor="my_pkg.ctrl:MyController",
+             params="my_pkg.ctrl:MyParams", sampler="my_pkg.ctrl:sample_params")
+
+A variant of a learned algorithm is one registration with other parameter ``defaults``
+(see the README's "Adding your own method").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+KINDS = ("heuristic", "learned")
+
+
+def resolve(entry_point: str | Any) -> Any:
+    """The object an entry point ``"package.module:attribute"`` names (objects pass through)."""
+    if not isinstance(entry_point, str):
+        return entry_point
+    module, sep, attribute = entry_point.partition(":")
+    if not sep or not module or not attribute:
+        raise ValueError(f"entry point must look like 'package.module:attribute', got {entry_point!r}")
+    obj = importlib.import_module(module)
+    for part in attribute.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """One method of the suite.
+
+    Attributes:
+        name: the name users type (``--method``), CSV rows carry and the registry is keyed by.
+        kind: ``"heuristic"`` (a controller deciding from ``TeamKnowledge``) or ``"learned"``.
+        params: entry point of the parameter dataclass (controller params, or ``TrainParams``).
+        sampler: entry point of ``sample(trial) -> dict`` for ``uav-marl tune``.
+        predictor: heuristics: entry point of the controller class (``cls(params)``); learned
+            methods: ``None`` (the predictor is the trained policy, ``uav_marl.policies``).
+        algorithm: learned: entry point of the SB3 algorithm class (PPO, RecurrentPPO).
+        policy: learned: entry point of the SB3 policy class.
+        centralised: learned: the critic reads the global state (MAPPO) instead of the window.
+        recurrent: learned: the policy carries a recurrent state between steps.
+        defaults: parameter values this entry sets over the parameter class's defaults (a variant).
+        cost: relative training cost, for scheduling the longest runs first.
+        description: one line for ``--help`` and the README.
+    """
+
+    name: str
+    kind: str
+    params: str | type
+    sampler: str | Callable
+    predictor: str | type | None = None
+    algorithm: str | type | None = None
+    policy: str | type | None = None
+    centralised: bool = False
+    recurrent: bool = False
+    defaults: Mapping[str, Any] = field(default_factory=dict)
+    cost: float = 1.0
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name or any(c in self.name for c in " ,/\\:"):
+            raise ValueError(f"method name must be a non-empty string without spaces, ',', '/', ':', "
+                             f"got {self.name!r}")
+        if self.kind not in KINDS:
+            raise ValueError(f"method {self.name!r}: kind must be one of {KINDS}, got {self.kind!r}")
+        if self.kind == "heuristic" and self.predictor is None:
+            raise ValueError(f"heuristic method {self.name!r} needs a predictor (its controller class)")
+        if self.kind == "learned" and (self.algorithm is None or self.policy is None):
+            raise ValueError(f"learned method {self.name!r} needs an algorithm and a policy class")
+
+    @property
+    def learned(self) -> bool:
+        return self.kind == "learned"
+
+    def params_class(self) -> type:
+        return resolve(self.params)
+
+    def sample(self, trial) -> dict[str, Any]:
+        return resolve(self.sampler)(trial)
+
+    def algorithm_class(self) -> type:
+        return resolve(self.algorithm)
+
+    def policy_class(self) -> type:
+        return resolve(self.policy)
+
+    def make_params(self, values: Mapping[str, Any] | None = None):
+        """The parameter dataclass from this entry's ``defaults`` and ``values``.
+
+        Unknown keys raise ``TypeError`` naming them; bad values the class's ``ValueError``.
+        """
+        merged = {**self.defaults, **dict(values or {})}
+        return build_dataclass(self.params_class(), merged, owner=self.name)
+
+    def make_predictor(self, params: Mapping[str, Any] | None = None):
+        """A heuristic's controller (learned methods are loaded with ``uav_marl.policies``)."""
+        if self.learned:
+            raise ValueError(f"{self.name} is a learned method: load its policy with "
+                             "uav_marl.policies.load_policy")
+        return resolve(self.predictor)(self.make_params(params))
+
+
+def build_dataclass(cls: type, values: Mapping[str, Any] | None, owner: str):
+    """``cls(**values)`` with unknown keys named (``TypeError``): the one check of dataclass keys."""
+    values = dict(values or {})
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise TypeError(f"unknown parameter(s) {unknown} for {owner}; allowed: {', '.join(names) or 'none'}")
+    return cls(**values)
+
+
+REGISTRY: dict[str, MethodSpec] = {}
+
+
+def register(name: str, **fields: Any) -> MethodSpec:
+    """Add a method (``MethodSpec`` fields as keywords); a name already taken raises ``ValueError``."""
+    if name in REGISTRY:
+        raise ValueError(f"method {name!r} is already registered")
+    spec = MethodSpec(name=name, **fields)
+    REGISTRY[name] = spec
+    return spec
+
+
+def unregister(name: str) -> None:
+    """Remove a method (tests and notebooks that register throwaway methods)."""
+    REGISTRY.pop(name, None)
+
+
+def get(name: str) -> MethodSpec:
+    """The entry called ``name``; ``ValueError`` naming the choices otherwise."""
+    try:
+        return REGISTRY[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown method {name!r}; choose from {', '.join(REGISTRY)}") from None
+
+
+def names(kind: str | None = None) -> tuple[str, ...]:
+    """Registered method names in registration order, optionally of one kind."""
+    if kind is not None and kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    return tuple(n for n, s in REGISTRY.items() if kind is None or s.kind == kind)
+
+
+# ---------------------------------------------------------------------------------- built-ins
+_HEURISTICS = (
+    ("random", "baselines.base:RandomController", "baselines.base:NoParams",
+     "uniform over the available actions (the paper's Random)"),
+    ("acmommt", "baselines.acmommt:ACMOMMTController", "baselines.acmommt:ACMOMMTParams",
+     "A-CMOMMT force vectors (Parker 2002), the paper's baseline"),
+    ("aco", "baselines.aco:ACOController", "baselines.aco:ACOParams",
+     "ant-colony pheromone search with a tracking override, the paper's baseline"),
+    ("lawnmower", "baselines.lawnmower:LawnmowerController", "baselines.lawnmower:LawnmowerParams",
+     "boustrophedon strips with target following (beyond the paper)"),
+    ("greedy", "baselines.greedy:GreedyController", "baselines.greedy:GreedyParams",
+     "greedy expected-information move (beyond the paper)"),
+)
+for _name, _controller, _params, _text in _HEURISTICS:
+    register(_name, kind="heuristic", predictor=_controller, params=_params,
+             sampler=f"tuning.samplers:sample_{_name}_params", description=_text)
+
+_PPO = "stable_baselines3:PPO"
+_RPPO = "sb3_contrib:RecurrentPPO"
+_POLICY = "uav_marl.policies:MaskedActorCriticPolicy"
+_RPOLICY = "uav_marl.policies:MaskedRecurrentActorCriticPolicy"
+_LEARNED = (
+    ("ippo", _PPO, _POLICY, False, False, 1.0, "PPO with parameter sharing, critic on the window"),
+    ("rippo", _RPPO, _RPOLICY, False, True, 1.6, "IPPO with an LSTM (the paper: GRU)"),
+    ("mappo", _PPO, _POLICY, True, False, 1.9, "PPO with parameter sharing, centralised critic"),
+    ("rmappo", _RPPO, _RPOLICY, True, True, 2.4, "MAPPO with an LSTM (the paper: GRU)"),
+)
+for _name, _algo, _policy, _central, _recurrent, _cost, _text in _LEARNED:
+    register(_name, kind="learned", params="uav_marl.learning:TrainParams",
+             sampler="tuning.samplers:sample_ppo_params", algorithm=_algo, policy=_policy,
+             centralised=_central, recurrent=_recurrent, cost=_cost, description=_text)

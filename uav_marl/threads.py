@@ -1,0 +1,63 @@
+"""Thread discipline: one torch thread and one BLAS thread per process, parallelism from processes.
+
+On a 2-core machine an oversubscribed process (torch's intra-op pool plus OpenBLAS's, each sized to
+the machine, beside another busy process) was measured 2-9x slower than the same work on one
+thread. Every process the suite starts calls ``limit_threads`` first (the command line for the main
+process, ``worker_initializer`` for ``--jobs`` workers); ``--threads N`` asks for more.
+"""
+
+from __future__ import annotations
+
+import os
+
+#: The environment variables BLAS / OpenMP libraries read when they load (for child processes).
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+_limits = None  # keeps threadpoolctl's limiter alive (it restores the old limits when collected)
+
+
+def limit_threads(threads: int | None = 1) -> int:
+    """Limit this process (and the processes it starts) to ``threads`` torch and BLAS threads.
+
+    ``None`` means 1. Returns the number set. Raises ``ValueError`` for a count below 1.
+    """
+    global _limits
+    n = 1 if threads is None else threads
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
+    for name in _THREAD_VARIABLES:
+        os.environ[name] = str(n)
+    from threadpoolctl import threadpool_limits
+
+    _limits = threadpool_limits(limits=n)
+    try:
+        import torch
+    except ImportError:  # pragma: no cover - torch is a dependency
+        return n
+    torch.set_num_threads(n)
+    return n
+
+
+def worker_initializer(threads: int = 1) -> None:
+    """``ProcessPoolExecutor(initializer=...)``: each worker process gets ``threads`` threads, and
+    ends when its parent dies (Linux ``PR_SET_PDEATHSIG``), so a killed command leaves no workers."""
+    limit_threads(threads)
+    end_with_parent()
+
+
+def end_with_parent() -> None:
+    """Ask the kernel to send this process SIGTERM when its parent exits (Linux; elsewhere nothing)."""
+    import ctypes
+    import signal
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    except OSError:  # pragma: no cover
+        return
+    PR_SET_PDEATHSIG = 1
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() == 1:  # the parent died before the call
+        os._exit(1)
