@@ -2,25 +2,23 @@
 
 ``random``, ``acmommt``, ``aco`` (the paper's baselines) and ``lawnmower``, ``greedy`` (beyond the
 paper). Each takes its numeric parameters from a small frozen dataclass (``Controller.Params``)
-whose defaults are BASELINES.md's, so the tuner can search them.
+whose defaults are BASELINES.md's, so the tuner can search them. The list of controllers is
+``uav_marl.registry`` (``registry.names("heuristic")``): register a new one there.
 """
 
-from baselines.acmommt import ACMOMMTController
-from baselines.aco import ACOController
-from baselines.base import Controller, RandomController
-from baselines.greedy import GreedyController
-from baselines.lawnmower import LawnmowerController
-
-CONTROLLERS: dict[str, type[Controller]] = {
-    c.name: c
-    for c in (RandomController, ACMOMMTController, ACOController, LawnmowerController, GreedyController)
-}
+from baselines.base import Controller
 
 
 def make_controller(name: str, params=None) -> Controller:
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
-    return CONTROLLERS[name](params)
+    """The registered heuristic ``name`` with ``params`` (a dict or its Params instance)."""
+    from uav_marl import registry
+
+    spec = registry.get(name)
+    if spec.learned:
+        raise ValueError(f"{name} is a learned method, not a controller")
+    if params is not None and not isinstance(params, dict):
+        return registry.resolve(spec.predictor)(params)
+    return spec.make_predictor(params)
 
 
-__all__ = ["CONTROLLERS", "Controller", "make_controller"]
+__all__ = ["Controller", "make_controller"]

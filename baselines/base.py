@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from uav_marl.config import ScenarioConfig
+from uav_marl.registry import build_dataclass
 from uav_marl.world import TeamKnowledge
 from uav_marl.world import MOVES
 
@@ -25,12 +26,7 @@ DIRECTIONS = MOVES / np.maximum(np.linalg.norm(MOVES, axis=1, keepdims=True), 1e
 
 def check_params(cls: type, values: dict[str, Any] | None, owner: str):
     """An instance of the params dataclass ``cls`` from ``values``; unknown keys are named."""
-    values = dict(values or {})
-    names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(values) - set(names))
-    if unknown:
-        raise ValueError(f"unknown parameter(s) {unknown} for {owner}; allowed: {', '.join(names) or 'none'}")
-    return cls(**values)
+    return build_dataclass(cls, values, owner)
 
 
 @dataclasses.dataclass(frozen=True)

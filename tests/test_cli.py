@@ -14,15 +14,23 @@ def run_cli(*args, cwd):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["evaluate", "--method", "nope", "--out", "x.csv"], "unknown method 'nope'; choose from random"),
-    (["evaluate", "--method", "aco", "--scenario", "10x10", "--out", "x.csv"], "unknown scenario '10x10'; choose from train"),
+    (["evaluate", "--method", "nope", "--out", "x.csv"], "invalid choice: 'nope' (choose from 'random'"),
+    (["evaluate", "--method", "aco", "--scenario", "10x10", "--out", "x.csv"], "invalid choice: '10x10' (choose from 'train'"),
     (["evaluate", "--method", "aco", "--uavs", "0", "--out", "x.csv"], "--uavs must all be >= 1"),
     (["evaluate", "--method", "aco", "--episodes", "0", "--out", "x.csv"], "--episodes must be >= 1"),
-    (["benchmark", "--methods", "random", "zzz", "--out-dir", "bench"], "unknown method 'zzz'"),
-    (["benchmark", "--scales", "20x20", "50x50", "--out-dir", "bench"], "unknown scenario '50x50'"),
+    (["benchmark", "--methods", "random", "zzz", "--out-dir", "bench"], "invalid choice: 'zzz'"),
+    (["benchmark", "--scales", "20x20", "50x50", "--out-dir", "bench"], "invalid choice: '50x50'"),
     (["benchmark", "--episodes", "0", "--out-dir", "bench"], "--episodes must be >= 1"),
-    (["evaluate", "--method", "mappo", "--model", "missing.zip", "--out", "x.csv"], "no trained model"),
-    (["render", "--policy", "nope", "--out", "x.gif"], "unknown method 'nope'"),
+    (["evaluate", "--method", "mappo", "--model", "missing.zip", "--out", "x.csv"], "no model file missing.zip"),
+    (["evaluate", "--method", "aco", "--seed", "-5", "--out", "x.csv"], "--seed must be >= 0"),
+    (["evaluate", "--method", "aco", "--model", "m.json", "--out", "x.csv"], "--model is for learned methods"),
+    (["render", "--policy", "nope", "--out", "x.gif"], "invalid choice: 'nope'"),
+    (["render", "--policy", "aco", "--fps", "0", "--out", "x.gif"], "--fps must be >= 1"),
+    (["render", "--policy", "aco", "--seed", "-1", "--out", "x.gif"], "--seed must be >= 0"),
+    (["render", "--policy", "aco", "--agent", "uav_99", "--out", "x.gif"], "--agent must be one of"),
+    (["render", "--policy", "aco", "--out", "x.png"], "--out must name a .gif file"),
+    (["train", "--algo", "ippo", "--seed", "-1", "--out", "runs"], "seed must be an integer >= 0"),
+    (["train", "--algo", "ippo", "--eval-every", "0", "--out", "runs"], "eval-every must be an integer >= 1"),
 ])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, needle):
     result = run_cli(*args, cwd=tmp_path)
@@ -30,6 +38,25 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, needle):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], result.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_render_gif_is_the_episode_of_the_csv_row(tmp_path, monkeypatch, capsys):
+    """``render --seed s`` shows the episode behind the harness's row for that method and seed."""
+    from PIL import Image
+
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "e.csv"
+    assert main(["evaluate", "--method", "aco", "--scenario", "train", "--episodes", "1", "--seed", "10003",
+                 "--jobs", "1", "--out", str(out)]) == 0
+    row = pd.read_csv(out).iloc[0]
+    capsys.readouterr()
+    assert main(["render", "--policy", "aco", "--seed", "10003", "--out", "ep.gif"]) == 0
+    printed = capsys.readouterr().out
+    assert f"observation rate {row.observation_rate:.4f}" in printed
+    assert f"exploration rate {row.exploration_rate:.4f}" in printed
+    assert f"return per UAV {row.mean_uav_return:.4f}" in printed
+    with Image.open(tmp_path / "ep.gif") as im:
+        assert im.n_frames == row.steps + 1
 
 
 def test_evaluate_writes_rows(tmp_path, monkeypatch):
@@ -45,7 +72,7 @@ def test_benchmark_quick_writes_tables_and_plot(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["benchmark", "--quick", "--methods", "random", "acmommt", "--scales", "20x20",
                  "--uavs", "2", "--episodes", "2", "--jobs", "1"]) == 0
-    out = tmp_path / "results" / "benchmark" / "quick"
+    out = tmp_path / "runs" / "benchmark" / "quick"
     episodes = pd.read_csv(out / "episodes.csv")
     summary = pd.read_csv(out / "summary.csv")
     assert len(episodes) == 4 and len(summary) == 2

@@ -37,9 +37,9 @@ BAD = [
     ("p_detect", 1.2, r"\[0, 1\]"),
     ("p_false_alarm", -0.1, r"\[0, 1\]"),
     ("decay", 1.5, r"\[0, 1\]"),
-    ("sensing_radius", 0, "> 0"),
-    ("comm_radius", -1, ">= 0"),
-    ("target_speed", -0.5, ">= 0"),
+    ("sensing_radius", 0, r"in \(0, 20\]"),
+    ("comm_radius", -1, r"in \[0, 40\]"),
+    ("target_speed", -0.5, r"in \[0, 20\]"),
     ("target_motion", "teleport", "random_walk"),
 ]
 
@@ -86,3 +86,68 @@ def test_static_targets():
     for _ in range(10):
         env.step({a: 1 for a in env.agents})
     assert (env.world.target_positions == before).all()
+
+
+@pytest.mark.parametrize("field,value,needle", [
+    ("w_track", float("inf"), "w_track must be a finite real number"),
+    ("w_explore", float("-inf"), "w_explore must be a finite real number"),
+    ("w_overlap", float("nan"), "w_overlap must be a finite real number"),
+    ("w_track", 1e308, "w_track must be in"),
+    ("target_speed", 25.0, "target_speed must be in [0, 20]"),
+    ("target_speed", 100, "target_speed must be in"),
+    ("sensing_radius", float("inf"), "sensing_radius must be a finite real number"),
+    ("sensing_radius", 1e9, "sensing_radius must be in (0, 20]"),
+    ("comm_radius", 1e9, "comm_radius must be in [0, 40]"),
+    ("width", 3000, "width must be at most 2000"),
+    ("n_uavs", 20_000, "n_uavs must be at most"),
+    ("p_detect", "0.9", "p_detect must be a finite real number"),
+])
+def test_bad_values_are_named(field, value, needle):
+    with pytest.raises(ValueError) as info:
+        ScenarioConfig(**{field: value})
+    assert needle in str(info.value) and field in str(info.value)
+
+
+def test_grids_too_large_for_memory_are_refused():
+    with pytest.raises(ValueError, match="n_uavs x width x height"):
+        ScenarioConfig(width=2000, height=2000, n_uavs=50)
+
+
+def test_numpy_scalars_and_pettingzoos_max_cycles_are_accepted():
+    import numpy as np
+
+    c = ScenarioConfig(n_uavs=np.int64(5), p_detect=np.float32(0.5), p_false_alarm=np.float64(0.1))
+    assert c.n_uavs == 5 and type(c.n_uavs) is int and type(c.p_detect) is float
+    assert uav_marl.parallel_env(max_cycles=17).config.max_steps == 17
+    with pytest.raises(TypeError, match="not both"):
+        ScenarioConfig().replace(max_cycles=3, max_steps=4)
+
+
+def test_max_cycles_test_of_pettingzoo():
+    import sys
+
+    from pettingzoo.test import max_cycles_test
+
+    max_cycles_test(sys.modules["uav_marl"])
+
+
+@pytest.mark.parametrize("call,error,needle", [
+    (lambda e: e.step([1, 2]), TypeError, "actions must be a dict"),
+    (lambda e: e.step(None), TypeError, "actions must be a dict"),
+    (lambda e: e.step({"uav_0": float("inf")}), ValueError, "integer in 0..8"),
+    (lambda e: e.step({"uav_0": 9}), ValueError, "integer in 0..8"),
+    (lambda e: e.step_team([1] * 4), ValueError, "shape (5,)"),
+])
+def test_bad_actions_are_named(call, error, needle):
+    env = uav_marl.parallel_env()
+    env.reset(seed=0)
+    with pytest.raises(error) as info:
+        call(env)
+    assert needle in str(info.value)
+
+
+@pytest.mark.parametrize("method", ["metrics", "state", "knowledge", "render"])
+def test_views_before_reset_say_so(method):
+    env = uav_marl.parallel_env(render_mode="rgb_array")
+    with pytest.raises(RuntimeError, match=f"{method}\\(\\) called before reset"):
+        getattr(env, method)()

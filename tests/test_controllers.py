@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 import uav_marl
-from baselines import CONTROLLERS, make_controller
+from baselines import make_controller
+from uav_marl import registry
 from uav_marl.world import TeamKnowledge
 from uav_marl.evaluation import EpisodeTask, run_episode
 
-NAMES = list(CONTROLLERS)
+NAMES = list(registry.names("heuristic"))
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -59,18 +60,18 @@ def test_knowledge_holds_no_ground_truth_of_targets():
 
 
 def test_defaults_follow_baselines_md():
-    p = CONTROLLERS["acmommt"].Params()
+    p = registry.get("acmommt").params_class()()
     assert (p.p_min, p.do1, p.do2, p.do3, p.do4_extra, p.dr1, p.dr2, p.w_low) == (0.7, 0, 0.5, 1, 1.5, 1, 2, 0.25)
-    p = CONTROLLERS["aco"].Params()
+    p = registry.get("aco").params_class()()
     assert (p.rho, p.rho_regrow, p.tau_min, p.alpha, p.beta, p.q0, p.epsilon) == (0.5, 0.02, 0.01, 1, 2, 0.9, 1e-3)
 
 
 def test_unknown_or_bad_parameter_is_named():
-    with pytest.raises(ValueError, match="unknown parameter.*'q1'.*allowed"):
+    with pytest.raises(TypeError, match="unknown parameter.*'q1'.*allowed"):
         make_controller("aco", {"q1": 0.5})
     with pytest.raises(ValueError, match="q0"):
         make_controller("aco", {"q0": 1.5})
-    with pytest.raises(ValueError, match="unknown controller 'nope'"):
+    with pytest.raises(ValueError, match="unknown method 'nope'"):
         make_controller("nope")
 
 

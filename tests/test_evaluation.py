@@ -27,7 +27,7 @@ def test_rows_have_every_field(tmp_path):
     assert row["team_return"] == pytest.approx(row["mean_uav_return"] * row["n_uavs"])
 
 
-def test_rerun_skips_and_resumes_after_partial_line(tmp_path):
+def test_rerun_skips_and_resumes_after_partial_line(tmp_path):  # noqa: D103
     out = tmp_path / "ep.csv"
     run_tasks(tasks()[:5], out, jobs=1)
     with open(out, "a") as f:  # an interrupted write
@@ -65,6 +65,13 @@ def test_same_seed_same_targets_for_every_method(tmp_path):
             steps.append(env.target_cells.copy())
         paths.append(np.array(steps))
     np.testing.assert_array_equal(paths[0], paths[1])
+    # The harness's own rollout meets the same targets too.
+    from uav_marl.rollout import run_episodes
+
+    seen = []
+    run_episodes(ev.make_predictor("random"), uav_marl.get_scenario("20x20", 3), [42], "random",
+                 on_step=lambda k, e: seen.append(e.target_cells.copy()))
+    np.testing.assert_array_equal(np.array(seen[1:]), paths[0])
 
 
 def test_summary_is_computed_from_rows(tmp_path):
@@ -72,7 +79,7 @@ def test_summary_is_computed_from_rows(tmp_path):
     run_tasks(tasks(episodes=3), out, jobs=1)
     df = ev.read_rows(out)
     summary = ev.summarize(df)
-    assert len(summary) == 4
+    assert len(summary) == 4 and (summary.runs == 1).all()
     for _, s in summary.iterrows():
         g = df[(df.method == s.method) & (df.n_uavs == s.n_uavs)]
         assert s.episodes == 3
@@ -90,11 +97,23 @@ def test_iqm_and_bootstrap():
     assert lo < 1.0 < hi and hi - lo < 0.3
 
 
+def test_stratified_interval_carries_the_variance_between_runs():
+    rng = np.random.default_rng(1)
+    # Five runs whose means differ a lot, each with many tightly spread episodes.
+    runs = [rng.normal(mu, 0.01, 50) for mu in (0.2, 0.4, 0.5, 0.6, 0.8)]
+    lo, hi = ev.stratified_interval(runs)
+    naive_lo, naive_hi = ev.bootstrap_ci(np.concatenate(runs))
+    assert lo < 0.5 < hi
+    assert (hi - lo) > 3 * (naive_hi - naive_lo)  # pooling the episodes would hide the seeds' spread
+
+
 def test_unknown_method_and_missing_model():
     with pytest.raises(ev.HarnessError, match="unknown method 'nope'"):
         ev.make_predictor("nope")
-    with pytest.raises(ev.HarnessError, match="no trained model"):
+    with pytest.raises(ev.HarnessError, match="no model file"):
         ev.make_predictor("ippo", model="/nonexistent/model.zip")
+    with pytest.raises(ev.HarnessError, match="--model is for learned methods"):
+        ev.make_predictor("aco", model="x.json")
 
 
 def test_params_file(tmp_path):
@@ -103,6 +122,12 @@ def test_params_file(tmp_path):
     assert ev.load_params_file(f, ["aco"]) == {"aco": {"q0": 0.5}}
     f.write_text('{"method": "aco", "params": {"q0": 0.7}}')
     assert ev.load_params_file(f, ["aco"]) == {"aco": {"q0": 0.7}}
+    f.write_text('{"greedy": {"w_track": 1.0}}')
+    with pytest.raises(ev.HarnessError, match="none of"):  # only another method's keys
+        ev.load_params_file(f, ["aco"])
+    f.write_text('{"aco": {"rho": "abc"}}')
+    with pytest.raises(ev.HarnessError, match="aco"):
+        ev.load_params_file(f, ["aco"])
     f.write_text('{"aco": {"qq": 0.5}}')
     with pytest.raises(ev.HarnessError, match="qq"):
         ev.load_params_file(f, ["aco"])

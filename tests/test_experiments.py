@@ -19,10 +19,13 @@ def test_convergence_writes_curves_summary_and_panels(tmp_path, monkeypatch, cap
     out = tmp_path / "conv"
     curves = pd.read_csv(out / "curves.csv")
     assert set(curves.algo) == {"ippo", "mappo"} and set(curves.seed) == {0, 1}
-    assert {"env_steps", "agent_steps", "episode_reward", "observation_rate", "exploration_rate"} <= set(curves.columns)
+    assert {"env_steps", "agent_steps", "source", "action_mode", "episode_reward", "observation_rate",
+            "exploration_rate", "entropy"} <= set(curves.columns)
     summary = pd.read_csv(out / "summary.csv")
-    assert list(summary.algo) == ["ippo", "mappo"]
-    assert (summary["observation_rate_count"] == 2).all()
+    assert set(summary.algo) == {"ippo", "mappo"}
+    assert set(summary.action_mode) == {"argmax", "sample", "spread"} and len(summary) == 6
+    assert (summary["seeds"] == 2).all()
+    assert (summary.observation_rate_ci_low <= summary.observation_rate_mean).all()
     assert (out / "fig4.png").stat().st_size > 10_000
     assert json.loads((out / "timing.json").read_text())["runs"] == 4
     capsys.readouterr()

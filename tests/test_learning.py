@@ -6,17 +6,18 @@ import numpy as np
 import pytest
 import torch
 
-from uav_marl import ScenarioConfig
+from uav_marl import ScenarioConfig, registry
 from uav_marl.learning import (
-    ALGORITHMS,
-    ModelPredictor,
     RunSpec,
     TrainParams,
     build_model,
     make_training_env,
     train,
 )
+from uav_marl.policies import load_policy, load_sb3_policy
 from uav_marl.vec_env import make_vec_env
+
+ALGORITHMS = registry.names("learned")
 
 TINY = dict(n_envs=2, n_steps=8, batch_size=24, n_epochs=1, features_dim=16, channels=4, hidden=8, lstm_hidden=8)
 SMALL = ScenarioConfig(width=9, height=7, n_uavs=3, n_targets=3, max_steps=12)
@@ -126,21 +127,43 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
     assert (run / "model.zip").exists() and (run / "run.json").exists()
     meta = json.loads((run / "run.json").read_text())
     assert meta["timesteps_env"] == 40 and meta["timesteps_agent"] == 40 * 5
-    curve = (run / "learning_curve.csv").read_text().splitlines()
-    assert curve[0].startswith("env_steps,agent_steps") and len(curve) >= 3
-    assert 0 <= final["observation_rate"] <= 1
-    predictor = ModelPredictor.load(run / "model.zip")
-    assert predictor.algo == algo
-    # The policy reads only its window: it runs on another scale and UAV count.
-    from uav_marl.evaluation import EpisodeTask, run_episode
+    assert meta["eval_modes"] == ["argmax", "sample", "spread"]
+    import pandas as pd
 
-    row = run_episode(EpisodeTask(algo, "30x30", 3, 7, overrides={"max_steps": 15}), predictor)
-    assert row["steps"] == 15 and row["n_uavs"] == 3
-    # Sampled actions are seeded by the harness: the same episode twice.
-    task = EpisodeTask(algo, "train", 5, 3, deterministic=False, overrides={"max_steps": 15})
-    a, b = run_episode(task, predictor), run_episode(task, predictor)
-    assert (a["team_return"], a["exploration_rate"]) == (b["team_return"], b["exploration_rate"])
-    assert {"stochastic_observation_rate", "observation_rate"} <= set(final)
+    curve = pd.read_csv(run / "learning_curve.csv")
+    evals = curve[curve.source == "eval"]
+    assert set(evals.action_mode) == {"argmax", "sample", "spread"}
+    assert set(evals.env_steps) >= {0, 20, 40}
+    assert set(final) == {"argmax", "sample", "spread"}
+    assert all(0 <= m["observation_rate"] <= 1 for m in final.values())
+    # The shipped format (weights + JSON, no pickles) loads and acts like the SB3 zip.
+    shipped = load_policy(run / "policy.json", expect_method=algo)
+    trusted = load_sb3_policy(run / "model.zip", algo)
+    assert shipped.recurrent == registry.get(algo).recurrent
+    assert json.loads((run / "policy.json").read_text())["parameters"] < sum(
+        p.numel() for p in trusted.policy.parameters())  # the critic is not shipped
+    from uav_marl.rollout import run_episodes
+
+    config = ScenarioConfig(width=30, height=30, n_uavs=3, n_targets=5, max_steps=15)
+    for mode in ("argmax", "sample", "spread"):
+        a = run_episodes(shipped, config, [7, 8], algo, mode)
+        b = run_episodes(trusted, config, [7, 8], algo, mode)
+        assert [r["team_return"] for r in a] == pytest.approx([r["team_return"] for r in b])
+        assert all(r["steps"] == 15 for r in a)  # runs on another scale and UAV count
+
+
+def test_rollout_rows_record_the_training_episodes(tmp_path):
+    params = dict(TINY, n_steps=10)
+    spec = RunSpec("ippo", "train", seed=0, timesteps=60, out=str(tmp_path), params=params, eval_every=1000,
+                   eval_episodes=1, final_eval_episodes=1, checkpoint_every=1000, overrides=dict(max_steps=10))
+    train(spec, progress=False)
+    import pandas as pd
+
+    curve = pd.read_csv(spec.directory / "learning_curve.csv")
+    rollout = curve[curve.source == "rollout"]
+    assert len(rollout) >= 3 and (rollout.episodes == params["n_envs"]).all()
+    assert rollout.entropy.iloc[1:].between(0, np.log(9) + 1e-6).all()  # from the update before
+    assert rollout.observation_rate.between(0, 1).all()
 
 
 def test_same_seed_same_first_update():
@@ -156,29 +179,44 @@ def test_same_seed_same_first_update():
     assert not torch.equal(a, c)
 
 
-def test_resume_continues_from_checkpoint(tmp_path):
+def test_resume_continues_from_checkpoint_and_falls_back_past_a_damaged_one(tmp_path, capsys):
     base = dict(algo="ippo", scenario="train", seed=0, out=str(tmp_path), params=dict(TINY), eval_every=16,
                 eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=10))
-    train(RunSpec(timesteps=32, **base), progress=False)
+    train(RunSpec(timesteps=64, **base), progress=False)
     run = tmp_path / "train__ippo__0"
     (run / "model.zip").unlink()  # as if interrupted after the last checkpoint
+    (run / "final_eval.json").unlink()
     ckpts = sorted((run / "checkpoints").glob("model_*.zip"))
-    assert ckpts, "checkpoints written"
+    assert len(ckpts) >= 3, "checkpoints written"
+    ckpts[-1].write_bytes(ckpts[-1].read_bytes()[:100])  # a truncated latest checkpoint
+    (run / "checkpoints" / ckpts[-2].name.replace("model_", "vecnormalize_").replace(".zip", ".pkl")).unlink()
     train(RunSpec(timesteps=64, **base), resume=True, progress=False)
+    err = capsys.readouterr().err
+    assert "does not load" in err and "no normaliser" in err
     import pandas as pd
 
     curve = pd.read_csv(run / "learning_curve.csv")
-    assert curve["env_steps"].is_monotonic_increasing and not curve["env_steps"].duplicated().any()
-    assert curve["env_steps"].max() >= 64
-    with pytest.raises(Exception, match="exists; pass --resume"):
+    evals = curve[(curve.source == "eval") & (curve.action_mode == "argmax")]
+    assert evals["env_steps"].is_monotonic_increasing and not evals["env_steps"].duplicated().any()
+    assert evals["env_steps"].max() >= 64 and (run / "model.zip").exists()
+    from uav_marl.errors import UsageError
+
+    with pytest.raises(UsageError, match="exists; pass --resume"):
         train(RunSpec(timesteps=64, **base), progress=False)
+    with pytest.raises(UsageError, match="other settings .*learning_rate"):
+        train(RunSpec(timesteps=64, **{**base, "params": dict(TINY, learning_rate=1e-3)}), resume=True,
+              progress=False)
+    with pytest.raises(UsageError, match="--timesteps 64"):
+        train(RunSpec(timesteps=128, **base), resume=True, progress=False)
 
 
 def test_bad_train_params_named():
     from uav_marl.learning import check_train_params
 
-    with pytest.raises(ValueError, match="lr"):
-        check_train_params("ppo", {"lr": 1})
+    with pytest.raises(TypeError, match="lr"):
+        check_train_params("ippo", {"lr": 1})
+    with pytest.raises(ValueError, match="unknown method 'ppo'"):
+        check_train_params("ppo", {})
     with pytest.raises(ValueError, match="gamma"):
         check_train_params("ippo", {"gamma": 1.5})
 

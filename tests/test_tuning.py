@@ -10,17 +10,17 @@ import time
 import optuna
 import pytest
 
-from tuning.samplers import SAMPLERS, params_of
-from uav_marl.evaluation import METHODS
+from tuning.samplers import params_of
+from uav_marl import registry
 
 QUICK = ["--scenario", "train", "--uavs", "2", "--episodes", "1"]
 
 
-def tune(tmp_path, *args, wait=True):
+def tune(tmp_path, *args, wait=True, timeout=300):
     cmd = [sys.executable, "-m", "uav_marl", "tune", *args]
     if not wait:
         return subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    return subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    return subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=timeout)
 
 
 def load(url, name):
@@ -34,11 +34,10 @@ def finished(study):
 def test_every_method_has_a_sampler_whose_params_are_accepted():
     from uav_marl.evaluation import check_method_params
 
-    assert set(SAMPLERS) == set(METHODS)
-    for method, sampler in SAMPLERS.items():
+    for method in registry.names():
         study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
         trial = study.ask()
-        params = sampler(trial)
+        params = registry.get(method).sample(trial)
         check_method_params(method, params)  # raises on a bad key or value
         study.tell(trial, 0.0)
         assert params_of(study.trials[0], method) == params
@@ -53,7 +52,7 @@ def test_two_workers_finish_the_study_exactly(tmp_path):
     assert len(done) == 8
     assert len({t.number for t in done}) == 8
     assert len({json.dumps(t.params, sort_keys=True) for t in done}) == 8
-    out = tmp_path / "results" / "tuning" / "g"
+    out = tmp_path / "runs" / "tuning" / "g"
     best = json.loads((out / "best_params.json").read_text())
     assert best["method"] == "greedy" and set(best["params"]) == {"w_track", "w_overlap"}
     assert (out / "trials.csv").exists() and (out / "history.png").exists()
@@ -100,6 +99,21 @@ def test_killed_worker_is_completed_by_a_rerun(tmp_path):
     assert retried and retried[0].state == optuna.trial.TrialState.COMPLETE
 
 
+def test_a_trial_that_never_sent_a_heartbeat_does_not_hang_the_study(tmp_path):
+    """A worker killed between creating its trial and its first heartbeat leaves a RUNNING trial
+    that Optuna alone never treats as stale; a rerun must still finish the study."""
+    url = f"sqlite:///{tmp_path}/s.db"
+    args = ["--method", "greedy", "--storage", url, "--study-name", "h", "--heartbeat", "1", "--scenario",
+            "train", "--uavs", "2", "--episodes", "1"]
+    assert tune(tmp_path, *args, "--trials", "2").returncode == 0
+    orphan = load(url, "h").ask()  # RUNNING, no heartbeat, its process gone
+    r = tune(tmp_path, *args, "--trials", "4", timeout=120)
+    assert r.returncode == 0, r.stderr
+    study = load(url, "h")
+    assert len(finished(study)) == 4
+    assert study.trials[orphan.number].state == optuna.trial.TrialState.FAIL
+
+
 def test_nan_loss_prunes_and_reports_reach_the_pruner(tmp_path, monkeypatch):
     from tuning import study as st
     import uav_marl.learning as learning
@@ -108,7 +122,7 @@ def test_nan_loss_prunes_and_reports_reach_the_pruner(tmp_path, monkeypatch):
 
     def fake_train(spec, resume, progress, on_evaluation, threads):
         calls.append(spec.params)
-        on_evaluation(5000, {"observation_rate": 0.1, "exploration_rate": 0.2, "episode_reward": 1.0})
+        on_evaluation(5000, {"spread": {"observation_rate": 0.1, "exploration_rate": 0.2, "episode_reward": 1.0}})
         raise FloatingPointError("training loss became nan")
 
     monkeypatch.setattr(learning, "train", fake_train)
@@ -122,8 +136,8 @@ def test_nan_loss_prunes_and_reports_reach_the_pruner(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--method", "nope"], "unknown method 'nope'"),
-    (["--method", "aco", "--metric", "fun"], "unknown metric 'fun'"),
+    (["--method", "nope"], "invalid choice: 'nope'"),
+    (["--method", "aco", "--metric", "fun"], "invalid choice: 'fun'"),
     (["--method", "aco", "--storage", "postgresql://user:s3cret@127.0.0.1:1/nodb"], "cannot open storage"),
     (["--method", "aco", "--storage", "nosuchdb://x"], "cannot open storage"),
 ])
@@ -133,7 +147,7 @@ def test_bad_input_one_line_exit_2(tmp_path, args, needle):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], r.stderr
     assert "s3cret" not in r.stderr + r.stdout
-    assert not (tmp_path / "results").exists()
+    assert not (tmp_path / "runs").exists()
 
 
 def test_bad_input_leaves_an_existing_study_intact(tmp_path):

@@ -1,6 +1,6 @@
 """Optuna studies for every method, on Optuna's own storage, pruning and retry mechanisms.
 
-- Storage: ``sqlite:///results/tuning/studies.db`` by default; any Optuna/SQLAlchemy URL with
+- Storage: ``sqlite:///runs/tuning/studies.db`` by default (never a committed file); any Optuna/SQLAlchemy URL with
   ``--storage`` (PostgreSQL for workers on several machines). A password is taken from the
   ``UAV_MARL_DB_PASSWORD`` environment variable when the URL names a user but no password, and
   URLs are only ever printed with the password hidden. ``UAV_MARL_STORAGE`` may hold the whole URL.
@@ -52,7 +52,7 @@ from uav_marl.evaluation import (
 from uav_marl.rollout import ACTION_MODES
 
 METRICS = ("observation_rate", "exploration_rate", "episode_reward", "sum")
-DEFAULT_DIR = Path("results/tuning")
+DEFAULT_DIR = Path("runs/tuning")
 DEFAULT_STORAGE = f"sqlite:///{DEFAULT_DIR / 'studies.db'}"
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
 
@@ -221,8 +221,10 @@ def worker(url: str, name: str, objective: Objective, heartbeat: int, show_progr
         from tqdm import tqdm
 
         bar = tqdm(total=objective.n_trials, initial=count(study)[0], desc=f"tune {name}", unit="trial")
+    seeded: set[int] = set()
     try:
         while True:
+            give_heartbeat_to_silent_trials(study, storage, heartbeat, seeded)
             optuna.storages.fail_stale_trials(study)
             done, running, waiting = count(study)
             if bar is not None:
@@ -239,6 +241,23 @@ def worker(url: str, name: str, objective: Objective, heartbeat: int, show_progr
     finally:
         if bar is not None:
             bar.close()
+
+
+def give_heartbeat_to_silent_trials(study: optuna.Study, storage, heartbeat: int, seeded: set[int]) -> None:
+    """Optuna treats a RUNNING trial as stale only once it has a heartbeat row, so a worker killed
+    between creating its trial and its first heartbeat would leave a trial no rerun recovers.
+    Every RUNNING trial older than the grace period gets one heartbeat from this worker (once per
+    trial): a live trial keeps beating on its own, a dead one goes stale after the grace period and
+    is failed and retried like any other."""
+    import datetime
+
+    grace = datetime.timedelta(seconds=2 * heartbeat)
+    now = datetime.datetime.now()
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        if t._trial_id in seeded or t.datetime_start is None or now - t.datetime_start < grace:
+            continue
+        seeded.add(t._trial_id)
+        storage.record_heartbeat(t._trial_id)
 
 
 def _worker_process(args) -> int:
@@ -378,7 +397,7 @@ def add_commands(sub) -> None:
     t.add_argument("--method", required=True, choices=registry.names())
     t.add_argument("--trials", type=int, default=50, help="finished trials the study ends with, in all")
     t.add_argument("--jobs", type=int, default=1, help="worker processes on this machine")
-    t.add_argument("--storage", default=None, help="Optuna storage URL (default: SQLite under results/tuning/)")
+    t.add_argument("--storage", default=None, help="Optuna storage URL (default: sqlite:///runs/tuning/studies.db)")
     t.add_argument("--study-name", default=None)
     t.add_argument("--scenario", default="20x20", choices=list(SCENARIOS), help="scenario each trial is evaluated on")
     t.add_argument("--uavs", type=int, nargs="+", default=[4, 8], help="UAV counts each trial is evaluated on")
@@ -390,7 +409,7 @@ def add_commands(sub) -> None:
     t.add_argument("--timesteps", type=int, default=20_000, help="training budget per trial (learned methods)")
     t.add_argument("--eval-every", type=int, default=5_000, help="env steps between pruning reports")
     t.add_argument("--heartbeat", type=int, default=30, help="seconds; a silent trial is retried after 2x")
-    t.add_argument("--out", default=None, help="default results/tuning/STUDY")
+    t.add_argument("--out", default=None, help="default runs/tuning/STUDY")
     t.add_argument("--heldout", type=int, default=0, metavar="EPISODES",
                    help="then compare defaults and best parameters on EPISODES held-out seeds per UAV count")
     t.set_defaults(func=_tune)

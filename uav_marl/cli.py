@@ -75,8 +75,8 @@ def _render(args) -> None:
                              steps=steps, on_step=grab, render_mode="rgb_array", render_agent=args.agent)
     bar.close()
     path = save_gif(frames, args.out, fps=args.fps)
-    print(f"wrote {path} ({len(frames)} frames): observation rate {result['observation_rate']:.3f}, "
-          f"exploration rate {result['exploration_rate']:.3f}")
+    print(f"wrote {path} ({len(frames)} frames): observation rate {result['observation_rate']:.4f}, "
+          f"exploration rate {result['exploration_rate']:.4f}, return per UAV {result['mean_uav_return']:.4f}")
 
 
 def _scenario(name: str, n_uavs: int | None):

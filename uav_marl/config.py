@@ -8,10 +8,24 @@ range, an unknown keyword raises a ``TypeError`` naming it.
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
+import numpy as np
+
 TARGET_MOTIONS = ("random_walk", "random_waypoint")
+REAL_FIELDS = ("p_detect", "p_false_alarm", "sensing_radius", "comm_radius", "decay", "w_track", "w_explore",
+               "w_overlap", "target_speed")
+#: Sizes beyond these cannot fit this suite's dense per-UAV maps on an ordinary machine.
+MAX_SIDE = 2_000
+MAX_AGENTS = 10_000
+MAX_MAP_CELLS = 50_000_000
+#: Reward weights beyond this overflow the returns of an episode in float64.
+MAX_WEIGHT = 1e6
+#: PettingZoo's name for the episode length, accepted for ``max_steps``.
+ALIASES = {"max_cycles": "max_steps"}
 
 
 @dataclass(frozen=True)
@@ -57,34 +71,54 @@ class ScenarioConfig:
     def __post_init__(self) -> None:
         for name in ("width", "height", "n_uavs", "n_targets", "max_steps", "obs_size"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
                 raise ValueError(f"ScenarioConfig.{name} must be a positive integer, got {value!r}")
+            object.__setattr__(self, name, int(value))  # numpy integers become ints
+        for name in REAL_FIELDS:
+            value = getattr(self, name)
+            if not _is_real(value):
+                raise ValueError(f"ScenarioConfig.{name} must be a finite real number, got {value!r}")
+            object.__setattr__(self, name, float(value))
         if self.obs_size % 2 == 0:
             raise ValueError(
                 f"ScenarioConfig.obs_size must be a positive odd integer, got {self.obs_size!r}"
             )
+        for name, limit in (("width", MAX_SIDE), ("height", MAX_SIDE), ("n_uavs", MAX_AGENTS),
+                            ("n_targets", MAX_AGENTS), ("obs_size", MAX_SIDE)):
+            if getattr(self, name) > limit:
+                raise ValueError(f"ScenarioConfig.{name} must be at most {limit}, got {getattr(self, name)}")
+        if self.n_uavs * self.width * self.height > MAX_MAP_CELLS:
+            raise ValueError(
+                f"ScenarioConfig: n_uavs x width x height must be at most {MAX_MAP_CELLS:,} (each UAV keeps "
+                f"three maps of the grid), got {self.n_uavs * self.width * self.height:,}"
+            )
         for name in ("p_detect", "p_false_alarm", "decay"):
             value = getattr(self, name)
-            if not _is_real(value) or not 0.0 <= value <= 1.0:
+            if not 0.0 <= value <= 1.0:
                 raise ValueError(f"ScenarioConfig.{name} must be in [0, 1], got {value!r}")
         if self.p_detect <= self.p_false_alarm:
             raise ValueError(
                 "ScenarioConfig.p_detect must be greater than p_false_alarm, got "
                 f"p_detect={self.p_detect!r} <= p_false_alarm={self.p_false_alarm!r}"
             )
-        if not _is_real(self.sensing_radius) or self.sensing_radius <= 0:
+        side = max(self.width, self.height)
+        if not 0 < self.sensing_radius <= side:
             raise ValueError(
-                f"ScenarioConfig.sensing_radius must be > 0, got {self.sensing_radius!r}"
+                f"ScenarioConfig.sensing_radius must be in (0, {side}] (the larger grid side), "
+                f"got {self.sensing_radius!r}"
             )
-        if not _is_real(self.comm_radius) or self.comm_radius < 0:
-            raise ValueError(f"ScenarioConfig.comm_radius must be >= 0, got {self.comm_radius!r}")
+        if not 0 <= self.comm_radius <= 2 * side:
+            raise ValueError(f"ScenarioConfig.comm_radius must be in [0, {2 * side}], got {self.comm_radius!r}")
         for name in ("w_track", "w_explore", "w_overlap"):
-            if not _is_real(getattr(self, name)):
+            if abs(getattr(self, name)) > MAX_WEIGHT:
                 raise ValueError(
-                    f"ScenarioConfig.{name} must be a real number, got {getattr(self, name)!r}"
+                    f"ScenarioConfig.{name} must be in [-{MAX_WEIGHT:g}, {MAX_WEIGHT:g}], got {getattr(self, name)!r}"
                 )
-        if not _is_real(self.target_speed) or self.target_speed < 0:
-            raise ValueError(f"ScenarioConfig.target_speed must be >= 0, got {self.target_speed!r}")
+        if not 0 <= self.target_speed <= min(self.width, self.height):
+            raise ValueError(
+                f"ScenarioConfig.target_speed must be in [0, {min(self.width, self.height)}] cells per step "
+                f"(the smaller grid side), got {self.target_speed!r}"
+            )
         if self.target_motion not in TARGET_MOTIONS:
             raise ValueError(
                 f"ScenarioConfig.target_motion must be one of {TARGET_MOTIONS}, "
@@ -96,7 +130,9 @@ class ScenarioConfig:
         return self.width * self.height
 
     def replace(self, **overrides: Any) -> "ScenarioConfig":
-        """A copy with some fields changed (validated; unknown names rejected)."""
+        """A copy with some fields changed (validated; unknown names rejected; ``max_cycles`` is
+        PettingZoo's name for ``max_steps``)."""
+        overrides = resolve_aliases(overrides)
         check_field_names(overrides)
         return dataclasses.replace(self, **overrides)
 
@@ -105,10 +141,21 @@ class ScenarioConfig:
 
 
 def _is_real(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value
+    """A finite real number (numpy scalars included; not a bool)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)) and math.isfinite(value)
 
 
 FIELD_NAMES = tuple(f.name for f in fields(ScenarioConfig))
+
+
+def resolve_aliases(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(overrides)
+    for alias, name in ALIASES.items():
+        if alias in out:
+            if name in out:
+                raise TypeError(f"give {name} or its alias {alias}, not both")
+            out[name] = out.pop(alias)
+    return out
 
 
 def check_field_names(overrides: Mapping[str, Any]) -> None:

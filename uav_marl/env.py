@@ -73,20 +73,24 @@ class UavSearchTrackEnv(ParallelEnv):
             self._seed_rng = np.random.default_rng()
         # Each reset draws its episode's entropy from the seeded stream: reset(seed=s) fixes the
         # episode and every later reset() without a seed.
-        self.world.reset(np.random.SeedSequence(first_episode_entropy(self._seed_rng)))
+        self.world.reset(np.random.SeedSequence(first_episode_entropy(self._seed_rng)), options)
         self.agents = self.possible_agents[:]
         return self._observations(), self._infos()
 
     def step(self, actions: dict[str, Any]):
+        """PettingZoo's parallel step. ``actions`` maps agents to integers in 0..8; an agent left out
+        of the dict stays where it is (action 0)."""
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
         act = np.zeros(self.config.n_uavs, dtype=np.int64)  # agents without an action stay
         for agent, action in actions.items():
             if agent not in self.agent_name_mapping:
                 raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
             try:
                 value = int(action)
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):
                 value = -1
             if value != action or not 0 <= value < N_ACTIONS:
                 raise ValueError(f"action of {agent} must be an integer in 0..8, got {action!r}")
@@ -133,8 +137,13 @@ class UavSearchTrackEnv(ParallelEnv):
         masks = self.world.masks
         return {a: {"action_mask": masks[i].copy()} for i, a in enumerate(self.possible_agents)}
 
+    def _require_reset(self, what: str) -> None:
+        if not hasattr(self.world, "uav_positions"):
+            raise RuntimeError(f"{what}() called before reset(); call reset() first")
+
     def state(self) -> np.ndarray:
         """Global state ``(3, W, H)``: true targets, ``F / max(t, 1)``, all UAV cells."""
+        self._require_reset("state")
         return self.world.global_state()
 
     def agent_state(self, agent: str) -> np.ndarray:
@@ -168,6 +177,7 @@ class UavSearchTrackEnv(ParallelEnv):
 
     def metrics(self) -> dict[str, Any]:
         """Observation rate, exploration rate, per-target rates and their std, over the steps taken."""
+        self._require_reset("metrics")
         return self.world.metrics()
 
     def cognitive_maps(self, agent: str) -> dict[str, np.ndarray]:
@@ -185,12 +195,14 @@ class UavSearchTrackEnv(ParallelEnv):
 
         This is the observation that decentralised controllers decide from: no target truth.
         """
+        self._require_reset("knowledge")
         return self.world.knowledge()
 
     # ------------------------------------------------------------------ rendering
     def render(self):
         if self.render_mode is None:
             return None
+        self._require_reset("render")
         from uav_marl.render import Renderer
 
         if self._renderer is None:

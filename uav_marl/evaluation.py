@@ -639,7 +639,7 @@ def _benchmark(args) -> None:
     quick = args.quick
     uavs = args.uavs or ((4, 8) if quick else PAPER_UAVS)
     episodes = args.episodes or (2 if quick else PAPER_EPISODES)
-    out_dir = Path(args.out_dir or ("results/benchmark/quick" if quick else "results/benchmark"))
+    out_dir = Path(args.out_dir or ("runs/benchmark/quick" if quick else "runs/benchmark"))
     tasks = benchmark_tasks(methods, args.scales, uavs, episodes, args.seed, params, args.action_modes)
     episodes_csv = out_dir / "episodes.csv"
     start = time.perf_counter()
@@ -677,7 +677,7 @@ def add_commands(sub) -> None:
                         "default: every shipped seed")
     p.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES,
                    help="learned methods: how actions are picked from the policy")
-    p.add_argument("--out", default="results/evaluate/episodes.csv")
+    p.add_argument("--out", default="runs/evaluate/episodes.csv", help="episodes CSV (appended; rerun to resume)")
     p.set_defaults(func=_evaluate)
 
     b = sub.add_parser("benchmark", help="the paper's Fig. 7 / Table 4 grid for every available method",
@@ -694,7 +694,7 @@ def add_commands(sub) -> None:
     b.add_argument("--params", default=None, help="JSON file {method: {param: value}}")
     b.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES,
                    help="learned methods: how actions are picked from the policy")
-    b.add_argument("--out-dir", default=None, help="default results/benchmark (quick: results/benchmark/quick)")
+    b.add_argument("--out-dir", default=None, help="default runs/benchmark (quick: runs/benchmark/quick); the committed tables: results/benchmark")
     b.set_defaults(func=_benchmark)
 
 

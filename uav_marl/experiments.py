@@ -93,6 +93,7 @@ def plot_fig4(curves, path: Path) -> Path:
                 if ((curves["source"] == "eval") & (curves["action_mode"] == m)).any()]
     fig, axes = plt.subplots(len(sources), 3, figsize=(13, 3.2 * len(sources)), squeeze=False)
     algos = [a for a in registry.names("learned") if a in set(curves["algo"])]
+    handles: dict[str, Any] = {}
     for r, (source, mode, title) in enumerate(sources):
         rows = curves[(curves["source"] == source) & (curves["action_mode"] == mode)]
         for c, (metric, label) in enumerate(CURVE_METRICS):
@@ -103,15 +104,18 @@ def plot_fig4(curves, path: Path) -> Path:
                     continue
                 g = sub.groupby("env_steps")[metric]
                 mean, std = g.mean(), g.std(ddof=0).fillna(0.0)
-                ax.plot(mean.index, mean.values, label=f"{algo} ({sub.seed.nunique()} seeds)")
-                ax.fill_between(mean.index, (mean - std).values, (mean + std).values, alpha=0.2)
+                (line,) = ax.plot(mean.index, mean.values, color=f"C{algos.index(algo)}")
+                ax.fill_between(mean.index, (mean - std).values, (mean + std).values, alpha=0.2,
+                                color=line.get_color())
+                handles.setdefault(f"{algo} ({sub.seed.nunique()} seeds)", line)
             ax.set_title(title, fontsize=9)
             ax.set_xlabel("environment steps")
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle("Fig. 4 (training scenario): mean and one standard deviation over seeds", fontsize=10)
-    fig.tight_layout()
+    fig.legend(list(handles.values()), list(handles), loc="upper center", ncol=max(len(handles), 1), fontsize=8,
+               frameon=False, bbox_to_anchor=(0.5, 0.985))
+    fig.suptitle("Fig. 4 (training scenario): mean and one standard deviation over seeds", fontsize=10, y=0.999)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.savefig(tmp, dpi=100)
     plt.close(fig)
@@ -193,6 +197,6 @@ def add_commands(sub) -> None:
     c.add_argument("--eval-episodes", type=int, default=5)
     c.add_argument("--jobs", type=int, default=2)
     c.add_argument("--params", default=None, help="JSON file {algo: {TrainParams field: value}}")
-    c.add_argument("--out", default="results/convergence")
+    c.add_argument("--out", default="runs/convergence", help="the committed results: results/convergence")
     c.add_argument("--ship", action="store_true", help="copy the finished policies to results/models/")
     c.set_defaults(func=_convergence)

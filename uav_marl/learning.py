@@ -186,7 +186,7 @@ class RunSpec:
     scenario: str = "train"
     seed: int = 0
     timesteps: int = 100_000  # environment steps
-    out: str = "results/runs"
+    out: str = "runs/train"
     params: dict[str, Any] = dataclasses.field(default_factory=dict)
     eval_every: int = 10_000  # environment steps
     eval_episodes: int = 5
@@ -560,7 +560,7 @@ def add_commands(sub) -> None:
     t.add_argument("--timesteps", type=int, default=None,
                    help="environment steps (each = n_uavs agent steps); default 100000, or the run's own on --resume")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--out", default="results/runs", help="folder of run folders")
+    t.add_argument("--out", default="runs/train", help="folder of run folders")
     t.add_argument("--params", default=None, help="JSON file of TrainParams (e.g. from uav-marl tune)")
     t.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     t.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")

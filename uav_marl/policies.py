@@ -128,6 +128,7 @@ class MaskedRecurrentActorCriticPolicy(_MaskedLogits, RecurrentMultiInputActorCr
 POLICY_FORMAT = "uav-marl-policy/1"
 #: State-dict prefixes of the critic: not shipped, not needed to act.
 CRITIC_PREFIXES = ("vf_features_extractor.", "mlp_extractor.value_net.", "value_net.", "lstm_critic.", "critic.")
+ALIAS_PREFIX = "pi_features_extractor."
 
 
 def policy_kwargs(params, centralised: bool = False, recurrent: bool = False, inference: bool = False) -> dict:
@@ -227,8 +228,9 @@ def export_policy(policy, path, meta: dict) -> tuple[Any, Any]:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    weights = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()
-               if not k.startswith(CRITIC_PREFIXES)}
+    # ``pi_features_extractor`` is SB3's alias of ``features_extractor``: stored once.
+    weights = {k: v.detach().cpu() for k, v in policy.state_dict().items()
+               if not k.startswith(CRITIC_PREFIXES + (ALIAS_PREFIX,))}
     buffer = io.BytesIO()
     th.save(weights, buffer)
     data = buffer.getvalue()
@@ -285,6 +287,10 @@ def load_policy(path, expect_method: str | None = None, params_class=None) -> Po
     policy = spec.policy_class()(actor_observation_space(obs_size), spaces.Discrete(9), lambda _: 0.0,
                                  **policy_kwargs(params, spec.centralised, spec.recurrent, inference=True))
     weights = th.load(io.BytesIO(data), weights_only=True, map_location="cpu")
+    if not isinstance(weights, dict):
+        raise ValueError(f"{pt} does not hold a state dict")
+    weights.update({ALIAS_PREFIX + k[len("features_extractor."):]: v for k, v in list(weights.items())
+                    if k.startswith("features_extractor.")})
     try:
         missing, unexpected = policy.load_state_dict(weights, strict=False)
     except RuntimeError as exc:

@@ -16,7 +16,9 @@ parametrisation all come from here. Adding a method::
              params="my_pkg.ctrl:MyParams", sampler="my_pkg.ctrl:sample_params")
 
 A variant of a learned algorithm is one registration with other parameter ``defaults``
-(see the README's "Adding your own method").
+(see the README's "Adding your own method"). Modules named in the environment variable
+``UAV_MARL_PLUGINS`` (comma-separated) are imported after the built-ins, so their registrations
+reach the command line and its worker processes.
 """
 
 from __future__ import annotations
@@ -191,3 +193,18 @@ for _name, _algo, _policy, _central, _recurrent, _cost, _text in _LEARNED:
     register(_name, kind="learned", params="uav_marl.learning:TrainParams",
              sampler="tuning.samplers:sample_ppo_params", algorithm=_algo, policy=_policy,
              centralised=_central, recurrent=_recurrent, cost=_cost, description=_text)
+
+
+def load_plugins(names: str | None = None) -> None:
+    """Import the modules in ``names`` (default: ``$UAV_MARL_PLUGINS``); they call ``register``."""
+    import os
+
+    for module in filter(None, (m.strip() for m in (names if names is not None else
+                                                      os.environ.get("UAV_MARL_PLUGINS", "")).split(","))):
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise ImportError(f"UAV_MARL_PLUGINS names {module!r}, which cannot be imported: {exc}") from exc
+
+
+load_plugins()

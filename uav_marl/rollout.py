@@ -146,12 +146,14 @@ def run_episodes(
     on_step: Callable[[int, UavSearchTrackEnv], None] | None = None,
     render_mode: str | None = None,
     render_agent: str | None = None,
+    options: dict | None = None,
 ) -> list[dict[str, Any]]:
     """Run the episodes of ``seeds`` with ``predictor``; one result dict per seed, in order.
 
     A policy predictor runs up to ``batch`` episodes in lockstep (one forward pass per step);
     a team predictor one at a time. ``steps`` stops early (default: the whole episode);
-    ``on_step(k, env)`` is called after reset and after every step of episode ``k``.
+    ``on_step(k, env)`` is called after reset and after every step of episode ``k``; ``options``
+    go to every episode's ``reset`` (fixed initial positions, Gymnasium's convention).
     """
     seeds = [int(s) for s in seeds]
     if is_policy(predictor):
@@ -166,19 +168,19 @@ def run_episodes(
     results: list[dict[str, Any]] = []
     if not is_policy(predictor):
         for k, seed in enumerate(seeds):
-            results.append(_team_episode(predictor, make(), seed, method, horizon, k, on_step))
+            results.append(_team_episode(predictor, make(), seed, method, horizon, k, on_step, options))
         return results
     for first in range(0, len(seeds), batch):
         chunk = seeds[first : first + batch]
-        results += _policy_episodes(predictor, make, chunk, method, action_mode, horizon, first, on_step)
+        results += _policy_episodes(predictor, make, chunk, method, action_mode, horizon, first, on_step, options)
     return results
 
 
 def _team_episode(predictor, env: UavSearchTrackEnv, seed: int, method: str, horizon: int, k: int,
-                  on_step) -> dict[str, Any]:
+                  on_step, options) -> dict[str, Any]:
     n = env.config.n_uavs
     stats = EpisodeStats(np.zeros(n))
-    env.reset(seed=seed)
+    env.reset(seed=seed, options=options)
     predictor.reset(env.config, seed=controller_seed(method, seed))
     if on_step is not None:
         on_step(k, env)
@@ -195,13 +197,13 @@ def _team_episode(predictor, env: UavSearchTrackEnv, seed: int, method: str, hor
 
 
 def _policy_episodes(predictor, make, seeds: list[int], method: str, mode: str, horizon: int, first: int,
-                     on_step) -> list[dict[str, Any]]:
+                     on_step, options) -> list[dict[str, Any]]:
     envs = [make() for _ in seeds]
     n = envs[0].config.n_uavs
     stats = [EpisodeStats(np.zeros(n)) for _ in seeds]
     rngs = [np.random.default_rng(controller_seed(method, s)) for s in seeds]
     for k, (env, seed) in enumerate(zip(envs, seeds)):
-        env.reset(seed=seed)
+        env.reset(seed=seed, options=options)
         if on_step is not None:
             on_step(first + k, env)
     state = predictor.initial_state(n * len(envs))

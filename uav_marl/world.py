@@ -29,17 +29,9 @@ MOVES = np.array(
 N_ACTIONS = len(MOVES)
 
 
-def episode_seed_sequence(seed: int | None) -> np.random.SeedSequence:
-    """The ``SeedSequence`` of the episode ``reset(seed=seed)`` starts (``None``: fresh entropy).
-
-    The PettingZoo env draws its first episode's entropy from ``default_rng(seed)``, and later
-    unseeded resets continue that stream; every other path that runs the episode of a seed (the
-    harness, batched rollouts) starts from this function, so both meet the same episode.
-    """
-    return np.random.SeedSequence(first_episode_entropy(np.random.default_rng(seed)))
-
-
 def first_episode_entropy(seed_rng: np.random.Generator) -> int:
+    """The entropy of the next episode from the env's seeded stream: ``reset(seed=s)`` fixes the
+    episode and every later ``reset()`` without a seed."""
     return int(seed_rng.integers(0, 2**63 - 1))
 
 
@@ -74,6 +66,17 @@ class TeamKnowledge:
     @property
     def n_uavs(self) -> int:
         return self.config.n_uavs
+
+
+def _check_positions(value, shape: tuple[int, int], size: tuple[int, int], name: str, integer: bool) -> np.ndarray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape != shape or not np.isfinite(array).all():
+        raise ValueError(f"reset option {name} must be a finite array of shape {shape}, got {array.shape}")
+    if integer and not (array == np.round(array)).all():
+        raise ValueError(f"reset option {name} must hold integer cells")
+    if (array < 0).any() or (array[:, 0] >= size[0]).any() or (array[:, 1] >= size[1]).any():
+        raise ValueError(f"reset option {name} must lie in [0, {size[0]}) x [0, {size[1]})")
+    return array.astype(np.int64) if integer else array.copy()
 
 
 def disc_offsets(radius: float) -> np.ndarray:
@@ -129,7 +132,12 @@ class World:
         self.timings: dict[str, float] | None = None
 
     # ------------------------------------------------------------------ episode
-    def reset(self, seed_sequence: np.random.SeedSequence) -> None:
+    def reset(self, seed_sequence: np.random.SeedSequence, options: dict | None = None) -> None:
+        """Start an episode from ``seed_sequence``; ``options`` may fix ``uav_positions``
+        (``(n_uavs, 2)`` integer cells) and ``target_positions`` (``(n_targets, 2)`` continuous
+        positions in ``[0, L)``), the rest still drawn from the seed (the draws are made either way,
+        so the other streams do not change). Other keys are ignored (Gymnasium's convention; the
+        PettingZoo API test passes one)."""
         c = self.config
         init_ss, target_ss, sensor_ss = seed_sequence.spawn(3)
         init_rng = np.random.default_rng(init_ss)
@@ -143,6 +151,13 @@ class World:
         ).astype(np.int64)
         self.target_positions = init_rng.random((c.n_targets, 2)) * np.array(self.shape)
         self.waypoints = init_rng.random((c.n_targets, 2)) * np.array(self.shape)
+        options = dict(options or {})  # other keys are ignored, as Gymnasium envs do
+        if "uav_positions" in options:
+            self.uav_positions = _check_positions(options["uav_positions"], (c.n_uavs, 2), self.shape,
+                                                  "uav_positions", integer=True)
+        if "target_positions" in options:
+            self.target_positions = _check_positions(options["target_positions"], (c.n_targets, 2), self.shape,
+                                                     "target_positions", integer=False)
 
         n, w, h = c.n_uavs, c.width, c.height
         self.log_odds = np.zeros((n, w, h), dtype=np.float64)

@@ -1,0 +1,61 @@
+"""Imports go one way: config -> world -> env -> controllers and policies -> harness -> learning,
+tuning, experiments -> cli. Every import is read (function-level ones too), so none hides a cycle."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: Layer of each module of the suite; a module may import only strictly lower layers.
+LAYERS = {
+    "uav_marl.errors": 0, "uav_marl.paths": 0, "uav_marl.threads": 0,
+    "uav_marl.config": 1,
+    "uav_marl.registry": 2,
+    "uav_marl.belief": 3,
+    "uav_marl.world": 4,
+    "uav_marl.render": 5,
+    "uav_marl.env": 6,
+    "uav_marl": 7,  # the package: re-exports config, belief, env
+    "uav_marl.rollout": 8, "uav_marl.vec_env": 8, "uav_marl.policies": 8,
+    "baselines.base": 8, "baselines.perception": 8.5, "baselines.acmommt": 9, "baselines.aco": 9.5,
+    "baselines.lawnmower": 9.5, "baselines.greedy": 9.5, "baselines": 10,
+    "uav_marl.evaluation": 11,
+    "uav_marl.learning": 12,
+    "tuning": 13, "tuning.samplers": 13, "tuning.study": 13.5, "uav_marl.experiments": 13.5,
+    "uav_marl.cli": 14, "uav_marl.__main__": 15,
+}
+
+
+def modules():
+    for folder in ("uav_marl", "baselines", "tuning"):
+        for path in sorted((ROOT / folder).glob("*.py")):
+            name = folder if path.stem == "__init__" else f"{folder}.{path.stem}"
+            yield name, path
+
+
+def imported(path: Path) -> set[str]:
+    """Every suite module that ``path`` imports, at any depth in the file."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            # ``from pkg import sub`` imports the submodule ``pkg.sub``; ``from pkg import obj`` the package.
+            subs = [f"{node.module}.{a.name}" for a in node.names if f"{node.module}.{a.name}" in LAYERS]
+            names = subs if len(subs) == len(node.names) else [node.module] + subs
+        else:
+            continue
+        out |= {n for n in names if n in LAYERS}
+    return out
+
+
+def test_every_module_has_a_layer():
+    assert {name for name, _ in modules()} <= set(LAYERS)
+
+
+@pytest.mark.parametrize("name,path", list(modules()), ids=[n for n, _ in modules()])
+def test_imports_only_lower_layers(name, path):
+    wrong = sorted(m for m in imported(path) if m != name and LAYERS[m] >= LAYERS[name])
+    assert not wrong, f"{name} (layer {LAYERS[name]}) imports {wrong}, which are not below it"

@@ -1,0 +1,101 @@
+"""The team-level rollout: action modes, lockstep, batched episodes equal to one-by-one runs."""
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from uav_marl import ScenarioConfig, registry
+from uav_marl.evaluation import EpisodeTask, make_predictor, read_rows, run_tasks, summarize
+from uav_marl.learning import TrainParams, build_model, make_training_env, policy_predictor
+from uav_marl.rollout import colocated_rank, run_episodes, select_actions
+
+TINY = dict(n_envs=2, n_steps=8, batch_size=16, n_epochs=1, features_dim=16, channels=4, hidden=8, lstm_hidden=8)
+CONFIG = ScenarioConfig(width=12, height=10, n_uavs=3, n_targets=4, max_steps=25)
+
+
+@pytest.fixture(scope="module", params=["ippo", "rmappo"])
+def policy(request):
+    torch.manual_seed(0)
+    params = TrainParams(**TINY)
+    model = build_model(request.param, make_training_env(CONFIG, request.param, params), params, seed=0)
+    return policy_predictor(model, request.param, CONFIG.obs_size)
+
+
+def test_select_actions_by_mode():
+    probs = np.array([[0.1, 0.6, 0.3, 0, 0, 0, 0, 0, 0]] * 3)
+    masks = np.ones((3, 9), dtype=np.int8)
+    cells = np.array([[2, 2], [2, 2], [5, 1]])
+    assert select_actions(probs, masks, "argmax").tolist() == [1, 1, 1]
+    assert select_actions(probs, masks, "spread", cells=cells).tolist() == [1, 2, 1]  # 2nd in a cell: 2nd best
+    masks[0, 1] = 0
+    assert select_actions(probs, masks, "argmax")[0] == 2  # never an unavailable action
+    draws = np.stack([select_actions(probs, masks, "sample", np.random.default_rng(s)) for s in range(400)])
+    assert set(np.unique(draws[:, 0])) == {0, 2} and set(np.unique(draws[:, 1])) == {0, 1, 2}
+    assert abs((draws[:, 1] == 1).mean() - 0.6) < 0.08
+    assert colocated_rank(np.array([[0, 0], [1, 1], [0, 0], [0, 0]])).tolist() == [0, 0, 1, 2]
+    with pytest.raises(ValueError, match="action mode must be one of"):
+        select_actions(probs, masks, "greedy")
+
+
+def test_lockstep_under_argmax_and_the_spread_answer(policy):
+    """Two UAVs that start in one cell see the same window at every step: a shared argmax policy
+    glues them for the whole episode; ``spread`` separates them at the first step."""
+    start = {"uav_positions": [[4, 4], [4, 4], [9, 2]]}
+    tracks = {}
+    for mode in ("argmax", "spread", "sample"):
+        cells = []
+        run_episodes(policy, CONFIG, [3], policy.method, mode, options=start,
+                     on_step=lambda k, env: cells.append(env.world.uav_positions.copy()))
+        tracks[mode] = np.array(cells)
+    glued = (tracks["argmax"][:, 0] == tracks["argmax"][:, 1]).all(axis=1)
+    assert glued.all()
+    assert (tracks["spread"][1, 0] != tracks["spread"][1, 1]).any()
+    assert not ((tracks["sample"][:, 0] == tracks["sample"][:, 1]).all(axis=1)).all()
+
+
+def test_batched_episodes_equal_one_by_one(policy):
+    seeds = [11, 12, 13, 14, 15]
+    for mode in ("argmax", "sample", "spread"):
+        together = run_episodes(policy, CONFIG, seeds, policy.method, mode, batch=5)
+        alone = [run_episodes(policy, CONFIG, [s], policy.method, mode, batch=1)[0] for s in seeds]
+        for a, b in zip(together, alone):
+            for key in ("observation_rate", "exploration_rate", "team_return", "distinct_cells"):
+                assert a[key] == pytest.approx(b[key], rel=1e-9, abs=1e-9)
+
+
+def test_action_mode_is_recorded_and_never_mixed(tmp_path):
+    from uav_marl.learning import RunSpec, train
+
+    spec = RunSpec("ippo", "train", 0, 16, str(tmp_path / "runs"), dict(TINY), eval_every=16, eval_episodes=1,
+                   final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=10))
+    train(spec, progress=False)
+    model = str(spec.directory / "policy.json")
+    tasks = [EpisodeTask("ippo", "train", 3, 100 + k, model=model, action_mode=mode, overrides={"max_steps": 12})
+             for mode in ("argmax", "sample") for k in range(3)]
+    tasks += [EpisodeTask("random", "train", 3, 100 + k, overrides={"max_steps": 12}) for k in range(3)]
+    out = tmp_path / "ep.csv"
+    assert run_tasks(tasks, out) == 9
+    rows = read_rows(out)
+    assert sorted(rows.action_mode.unique()) == ["argmax", "native", "sample"]
+    summary = summarize(rows)
+    assert len(summary) == 3 and (summary.episodes == 3).all()
+    assert set(zip(summary.method, summary.action_mode)) == {("ippo", "argmax"), ("ippo", "sample"),
+                                                             ("random", "native")}
+    with pytest.raises(ValueError, match="decides by its own rule"):
+        run_episodes(make_predictor("random"), CONFIG, [1], "random", "argmax")
+    assert pd.read_csv(out).columns[3] == "action_mode"
+    assert run_tasks(tasks, out) == 0  # keys include the mode: nothing reruns
+
+
+@pytest.mark.parametrize("method", registry.names("learned"))
+def test_a_shipped_model_of_each_algorithm_runs_through_the_harness(method):
+    from uav_marl.evaluation import default_models, run_chunk
+
+    models = default_models(method)
+    if not models:
+        pytest.skip(f"no shipped {method} model")
+    rows = run_chunk([EpisodeTask(method, "30x30", 4, 7 + k, model=str(models[0]), overrides={"max_steps": 20})
+                      for k in range(2)])
+    assert [r["steps"] for r in rows] == [20, 20] and rows[0]["run"] == models[0].stem
+    assert rows[0]["params"].startswith("model-") and rows[0]["action_mode"] == "spread"
