@@ -17,8 +17,7 @@ import numpy as np
 
 from uav_marl.config import ScenarioConfig
 from uav_marl.registry import build_dataclass
-from uav_marl.world import TeamKnowledge
-from uav_marl.world import MOVES
+from uav_marl.world import MOVES, TeamKnowledge
 
 #: Unit direction of each action (stay = 0 vector).
 DIRECTIONS = MOVES / np.maximum(np.linalg.norm(MOVES, axis=1, keepdims=True), 1e-12)

@@ -3,8 +3,9 @@
 Per candidate cell ``c`` (the 9 moves): the expected entropy reduction of ``P_i`` from one look at
 every cell of the disc at ``c`` (binary sensor ``P_D``, ``P_F``), plus ``w_track * sum P_i`` over the
 disc (stay with likely targets), minus ``w_overlap`` times the information that the part of the disc
-within ``R_s`` of another UAV would hold if unexplored (``P = 0.5``). UAVs decide in index order: a UAV replaces the current cells of lower-index
-neighbours (those it exchanged maps with this step) by the cells they just claimed.
+within ``R_s`` of another UAV would hold if unexplored (``P = 0.5``). UAVs decide in index order:
+a UAV replaces the current cells of lower-index neighbours (those it exchanged maps with this step)
+by the cells they just claimed.
 """
 
 from __future__ import annotations

@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from uav_marl.world import TeamKnowledge
-from uav_marl.world import MOVES, disc_offsets
+from uav_marl.world import MOVES, TeamKnowledge, disc_offsets
 
 
 def known_uavs(k: TeamKnowledge) -> tuple[np.ndarray, np.ndarray]:

@@ -19,8 +19,11 @@ import time
 
 import torch
 
-from uav_marl import get_scenario
-from uav_marl.learning import ALGORITHMS, TrainParams, build_model, make_training_env
+from uav_marl import get_scenario, registry
+from uav_marl.learning import TrainParams, build_model, make_training_env
+from uav_marl.threads import limit_threads
+
+ALGORITHMS = registry.names("learned")
 
 
 def plain_sb3_ppo(config, params: TrainParams):
@@ -29,21 +32,17 @@ def plain_sb3_ppo(config, params: TrainParams):
     from stable_baselines3.common.policies import MultiInputActorCriticPolicy
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from uav_marl.policies import WindowCNN
+    from uav_marl.policies import policy_kwargs as masked_kwargs
     from uav_marl.vec_env import TrainingEnv
 
     markov = ss.pettingzoo_env_to_vec_env_v1(TrainingEnv(config))
     venv = ss.concat_vec_envs_v1(markov, params.n_envs, num_cpus=0, base_class="stable_baselines3")
     venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=params.gamma)
-    policy_kwargs = dict(
-        features_extractor_class=WindowCNN,
-        features_extractor_kwargs=dict(features_dim=params.features_dim, channels=params.channels),
-        net_arch=dict(pi=[params.hidden] * 2, vf=[params.hidden] * 2),
-    )
-    return PPO(MultiInputActorCriticPolicy, venv, policy_kwargs=policy_kwargs, learning_rate=params.learning_rate,
+    return PPO(MultiInputActorCriticPolicy, venv, policy_kwargs=masked_kwargs(params),
+               learning_rate=params.learning_rate,
                n_steps=params.n_steps, batch_size=params.batch_size, n_epochs=params.n_epochs, gamma=params.gamma,
-               gae_lambda=params.gae_lambda, clip_range=params.clip_range, ent_coef=params.ent_coef,
-               vf_coef=params.vf_coef, max_grad_norm=params.max_grad_norm, device="cpu")
+               gae_lambda=params.gae_lambda, clip_range=params.clip_range, clip_range_vf=params.clip_range_vf,
+               ent_coef=params.ent_coef, vf_coef=params.vf_coef, max_grad_norm=params.max_grad_norm, device="cpu")
 
 
 def timed(model, agent_steps: int) -> float:
@@ -57,14 +56,16 @@ def timed(model, agent_steps: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--agent-steps", type=int, default=40_000)
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=1, help="torch and BLAS threads; 0 = leave the "
+                        "libraries' defaults (what uav-marl train did before thread discipline)")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--algos", nargs="+", default=list(ALGORITHMS))
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    if args.threads > 0:
+        limit_threads(args.threads)
     config = get_scenario("train")
     params = TrainParams()
-    print(f"python {platform.python_version()}, torch {torch.__version__}, {args.threads} torch thread(s), "
+    print(f"python {platform.python_version()}, torch {torch.__version__}, {torch.get_num_threads()} torch thread(s), "
           f"{platform.machine()}")
     print(f"training scenario, {params.n_envs} copies x {config.n_uavs} agents, n_steps {params.n_steps}, "
           f"batch {params.batch_size}, epochs {params.n_epochs}; {args.agent_steps} agent steps per run\n")

@@ -15,7 +15,8 @@ def run_cli(*args, cwd):
 
 @pytest.mark.parametrize("args,needle", [
     (["evaluate", "--method", "nope", "--out", "x.csv"], "invalid choice: 'nope' (choose from 'random'"),
-    (["evaluate", "--method", "aco", "--scenario", "10x10", "--out", "x.csv"], "invalid choice: '10x10' (choose from 'train'"),
+    (["evaluate", "--method", "aco", "--scenario", "10x10", "--out", "x.csv"],
+     "invalid choice: '10x10' (choose from 'train'"),
     (["evaluate", "--method", "aco", "--uavs", "0", "--out", "x.csv"], "--uavs must all be >= 1"),
     (["evaluate", "--method", "aco", "--episodes", "0", "--out", "x.csv"], "--episodes must be >= 1"),
     (["benchmark", "--methods", "random", "zzz", "--out-dir", "bench"], "invalid choice: 'zzz'"),

@@ -8,8 +8,8 @@ import pytest
 import uav_marl
 from baselines import make_controller
 from uav_marl import registry
-from uav_marl.world import TeamKnowledge
 from uav_marl.evaluation import EpisodeTask, run_episode
+from uav_marl.world import TeamKnowledge
 
 NAMES = list(registry.names("heuristic"))
 

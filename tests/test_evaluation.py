@@ -137,3 +137,73 @@ def test_params_file(tmp_path):
     f.write_text("{nope")
     with pytest.raises(ev.HarnessError, match="cannot read"):
         ev.load_params_file(f, ["aco"])
+
+
+def test_garbage_line_damaged_row_and_merged_lines_are_rerun_not_counted(tmp_path, capsys):
+    out = tmp_path / "ep.csv"
+    run_tasks(tasks(), out, jobs=1)
+    lines = out.read_text().splitlines()
+    lines[3] = ",".join(lines[3].split(",")[:12])  # a row cut after its key columns
+    lines[5] = lines[5] + lines[6]  # two rows merged into one line
+    del lines[6]
+    out.write_text("\n".join(lines) + "\ngarbage\n")
+    capsys.readouterr()
+    assert run_tasks(tasks(), out, jobs=1) == 3  # the cut row and the two merged ones run again
+    assert "damaged row(s) ignored (line 4, 6, 9)" in capsys.readouterr().err
+    df = ev.read_rows(out, warn=False)
+    assert len(df) == 8 and not df[list(ev.KEY_FIELDS)].duplicated().any()
+    assert df.observation_rate.notna().all()
+    assert run_tasks(tasks(), out, jobs=1) == 0  # and nothing more on the next rerun
+    summary = ev.summarize(df)
+    assert (summary.episodes == 2).all()
+
+
+def test_a_file_of_another_shape_is_refused(tmp_path):
+    out = tmp_path / "ep.csv"
+    out.write_text("method,params,scen\n")  # a header cut short
+    with pytest.raises(ev.HarnessError, match="not an episodes file"):
+        run_tasks(tasks(), out, jobs=1)
+    assert out.read_text() == "method,params,scen\n"  # left as it was
+    out.write_text("method,params,scen")  # an interrupted first write: repaired, then run
+    assert run_tasks(tasks(), out, jobs=1) == 8
+    with pytest.raises(ev.HarnessError, match="is a directory"):
+        run_tasks(tasks(), tmp_path, jobs=1)
+
+
+def test_a_second_writer_on_the_same_file_is_refused(tmp_path):
+    out = tmp_path / "ep.csv"
+    with ev.RowWriter(out):
+        with pytest.raises(ev.HarnessError, match="being written by another run"):
+            run_tasks(tasks(), out, jobs=1)
+    assert run_tasks(tasks(), out, jobs=1) == 8
+
+
+def test_killed_parent_takes_its_workers_with_it(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    cmd = [sys.executable, "-m", "uav_marl", "evaluate", "--method", "greedy", "--scenario", "40x40", "--uavs",
+           "10", "--episodes", "40", "--jobs", "2", "--out", str(tmp_path / "e.csv")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def children():
+        out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(proc.pid)], capture_output=True, text=True)
+        return [int(p) for p in out.stdout.split()]
+
+    deadline = time.time() + 60
+    while time.time() < deadline and len(children()) < 2:
+        time.sleep(0.2)
+    workers = children()
+    assert len(workers) >= 2
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 20
+    alive = workers
+    while time.time() < deadline and alive:
+        time.sleep(0.2)
+        alive = [p for p in workers if os.path.exists(f"/proc/{p}") and
+                 "zombie" not in open(f"/proc/{p}/status").read().lower()]
+    assert not alive, f"workers {alive} outlived their parent"

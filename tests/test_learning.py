@@ -83,7 +83,8 @@ def test_truncation_bootstraps_the_value():
     venv.step_wait = step_wait
     _, callback = model._setup_learn(SMALL.max_steps * venv.num_envs, None)
     model.collect_rollouts(venv, callback, model.rollout_buffer, n_rollout_steps=SMALL.max_steps)
-    terminal = {k: np.stack([i["terminal_observation"][k] for i in raw["infos"]]) for k in raw["infos"][0]["terminal_observation"]}
+    terminal = {k: np.stack([i["terminal_observation"][k] for i in raw["infos"]])
+                for k in raw["infos"][0]["terminal_observation"]}
     with torch.no_grad():
         values = model.policy.predict_values(model.policy.obs_to_tensor(terminal)[0]).numpy().ravel()
     stored = model.rollout_buffer.rewards[-1]
@@ -230,3 +231,41 @@ def test_nan_loss_stops_training_with_floating_point_error(tmp_path, monkeypatch
                    overrides=dict(max_steps=10))
     with pytest.raises(FloatingPointError, match="nan"):
         train(spec, progress=False)
+
+
+def test_model_files_are_checked_against_the_method(tmp_path):
+    from uav_marl.evaluation import HarnessError, make_predictor
+
+    spec = RunSpec("ippo", "train", seed=0, timesteps=16, out=str(tmp_path), params=dict(TINY), eval_every=16,
+                   eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=10))
+    train(spec, progress=False)
+    run = spec.directory
+    (tmp_path / "notes.txt").write_text("not a model")
+    (tmp_path / "empty.zip").write_bytes(b"")
+    cases = [
+        ("mappo", run / "model.zip", r"independent \(IPPO-style\) critic, not a mappo model"),
+        ("rippo", run / "model.zip", "cannot load .* as a rippo model"),
+        ("mappo", run / "policy.json", "holds a ippo policy, not mappo"),
+        ("ippo", tmp_path / "notes.txt", "cannot load .* as a ippo model"),
+        ("ippo", tmp_path / "empty.zip", "is not a model file"),
+        ("ippo", tmp_path, "is not a model file"),
+    ]
+    for method, path, needle in cases:
+        with pytest.raises(HarnessError, match=needle):
+            make_predictor(method, model=path)
+    # Weights replaced or damaged behind their JSON: the hash says so.
+    pt = run / "policy.pt"
+    pt.write_bytes(pt.read_bytes()[:-10])
+    with pytest.raises(HarnessError, match="SHA-256 differs"):
+        make_predictor("ippo", model=run / "policy.json")
+
+
+def test_cartpole_model_is_refused(tmp_path):
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    from uav_marl.evaluation import HarnessError, make_predictor
+
+    PPO("MlpPolicy", gym.make("CartPole-v1"), n_steps=16, batch_size=16).save(tmp_path / "cartpole.zip")
+    with pytest.raises(HarnessError, match="not a uav-marl model"):
+        make_predictor("ippo", model=tmp_path / "cartpole.zip")

@@ -44,9 +44,9 @@ def test_lockstep_under_argmax_and_the_spread_answer(policy):
     start = {"uav_positions": [[4, 4], [4, 4], [9, 2]]}
     tracks = {}
     for mode in ("argmax", "spread", "sample"):
-        cells = []
+        cells: list = []
         run_episodes(policy, CONFIG, [3], policy.method, mode, options=start,
-                     on_step=lambda k, env: cells.append(env.world.uav_positions.copy()))
+                     on_step=lambda k, env, cells=cells: cells.append(env.world.uav_positions.copy()))
         tracks[mode] = np.array(cells)
     glued = (tracks["argmax"][:, 0] == tracks["argmax"][:, 1]).all(axis=1)
     assert glued.all()

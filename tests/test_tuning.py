@@ -45,7 +45,8 @@ def test_every_method_has_a_sampler_whose_params_are_accepted():
 
 def test_two_workers_finish_the_study_exactly(tmp_path):
     url = f"sqlite:///{tmp_path}/s.db"
-    r = tune(tmp_path, "--method", "greedy", "--trials", "8", "--jobs", "2", "--storage", url, "--study-name", "g", *QUICK)
+    r = tune(tmp_path, "--method", "greedy", "--trials", "8", "--jobs", "2", "--storage", url, "--study-name", "g",
+             *QUICK)
     assert r.returncode == 0, r.stderr
     study = load(url, "g")
     done = finished(study)
@@ -57,7 +58,8 @@ def test_two_workers_finish_the_study_exactly(tmp_path):
     assert best["method"] == "greedy" and set(best["params"]) == {"w_track", "w_overlap"}
     assert (out / "trials.csv").exists() and (out / "history.png").exists()
     # A rerun with more trials completes only what is missing.
-    r = tune(tmp_path, "--method", "greedy", "--trials", "10", "--jobs", "2", "--storage", url, "--study-name", "g", *QUICK)
+    r = tune(tmp_path, "--method", "greedy", "--trials", "10", "--jobs", "2", "--storage", url, "--study-name", "g",
+             *QUICK)
     assert r.returncode == 0, r.stderr
     assert len(finished(load(url, "g"))) == 10
 
@@ -95,7 +97,8 @@ def test_killed_worker_is_completed_by_a_rerun(tmp_path):
     study = load(url, "k")
     assert len(finished(study)) == 6
     assert not any(t.state == optuna.trial.TrialState.RUNNING for t in study.trials)
-    retried = [t for t in study.trials if optuna.storages.RetryHeartbeatStaleTrialCallback.retried_trial_number(t) is not None]
+    retry = optuna.storages.RetryHeartbeatStaleTrialCallback
+    retried = [t for t in study.trials if retry.retried_trial_number(t) is not None]
     assert retried and retried[0].state == optuna.trial.TrialState.COMPLETE
 
 
@@ -115,8 +118,8 @@ def test_a_trial_that_never_sent_a_heartbeat_does_not_hang_the_study(tmp_path):
 
 
 def test_nan_loss_prunes_and_reports_reach_the_pruner(tmp_path, monkeypatch):
-    from tuning import study as st
     import uav_marl.learning as learning
+    from tuning import study as st
 
     calls = []
 
@@ -152,7 +155,8 @@ def test_bad_input_one_line_exit_2(tmp_path, args, needle):
 
 def test_bad_input_leaves_an_existing_study_intact(tmp_path):
     url = f"sqlite:///{tmp_path}/s.db"
-    assert tune(tmp_path, "--method", "greedy", "--trials", "2", "--storage", url, "--study-name", "x", *QUICK).returncode == 0
+    first = tune(tmp_path, "--method", "greedy", "--trials", "2", "--storage", url, "--study-name", "x", *QUICK)
+    assert first.returncode == 0
     r = tune(tmp_path, "--method", "greedy", "--trials", "2", "--storage", url, "--study-name", "x", "--pareto", *QUICK)
     assert r.returncode == 2 and "study 'x'" in r.stderr
     assert len(finished(load(url, "x"))) == 2

@@ -24,18 +24,14 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-import warnings
-
 import numpy as np
 import optuna
 from optuna.trial import TrialState
-
-# Heartbeat retries and fail_stale_trials are stable in practice but flagged experimental.
-warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
 
 from tuning.samplers import params_of
 from uav_marl import registry
@@ -50,6 +46,9 @@ from uav_marl.evaluation import (
     write_atomic,
 )
 from uav_marl.rollout import ACTION_MODES
+
+# Heartbeat retries and fail_stale_trials are stable in practice but flagged experimental.
+warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
 
 METRICS = ("observation_rate", "exploration_rate", "episode_reward", "sum")
 DEFAULT_DIR = Path("runs/tuning")
@@ -103,7 +102,8 @@ def open_storage(url: str, heartbeat: int = 30) -> optuna.storages.RDBStorage:
         )
     except Exception as exc:  # SQLAlchemy / driver errors: name the (redacted) URL, not the secret
         detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise UsageError(f"cannot open storage {redact(url)}: {type(exc).__name__}: {redact_text(detail, url)}") from None
+        raise UsageError(f"cannot open storage {redact(url)}: {type(exc).__name__}: "
+                         f"{redact_text(detail, url)}") from None
 
 
 def redact_text(text: str, url: str) -> str:
@@ -289,7 +289,8 @@ def export(study: optuna.Study, method: str, metric: str, pareto: bool, out_dir:
         value = best.value
     result = {"method": method, "study": study.study_name, "metric": "pareto" if pareto else metric,
               "value": value, "trial": best.number, "params": params_of(best, method),
-              "metrics": {k: best.user_attrs.get(k) for k in ("observation_rate", "exploration_rate", "episode_reward")}}
+              "metrics": {k: best.user_attrs.get(k)
+                          for k in ("observation_rate", "exploration_rate", "episode_reward")}}
     write_atomic(out_dir / "best_params.json", json.dumps(result, indent=2))
     _plots(study, pareto, out_dir)
     return result
@@ -308,7 +309,8 @@ def _plots(study: optuna.Study, pareto: bool, out_dir: Path) -> None:
         study, target=(lambda t: t.values[0]) if pareto else None,
         target_name="observation rate" if pareto else "objective")}
     if pareto:
-        plots["pareto_front.png"] = lambda: ovm.plot_pareto_front(study, target_names=["observation rate", "exploration rate"])
+        plots["pareto_front.png"] = lambda: ovm.plot_pareto_front(
+            study, target_names=["observation rate", "exploration rate"])
     if len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))) >= 2 and study.best_trials[0].params:
         plots["importance.png"] = lambda: ovm.plot_param_importances(
             study, target=(lambda t: t.values[0]) if pareto else None)
@@ -354,7 +356,8 @@ def _tune(args) -> None:
             for f in futures:
                 f.result()
     result = export(study, args.method, args.metric, args.pareto, out_dir)
-    print(f"best trial {result['trial']}: {result['metric']} = {result['value']}; params {json.dumps(result['params'])}")
+    print(f"best trial {result['trial']}: {result['metric']} = {result['value']}; "
+          f"params {json.dumps(result['params'])}")
     print(f"wrote {out_dir / 'trials.csv'}, {out_dir / 'best_params.json'} and plots")
     if args.heldout:
         table = heldout_comparison(args.method, result["params"], args.scenario, list(args.uavs), args.heldout,

@@ -1,4 +1,4 @@
-"""The ``uav-marl`` command line.
+"""uav-marl: multi-UAV search and tracking benchmark (Su & Qian 2023) - evaluate, benchmark, train, tune.
 
 Every bad input ends with one line ``uav-marl: error: ...`` naming what is accepted, and exit
 status 2, before anything is written.
@@ -10,11 +10,16 @@ import argparse
 import sys
 from typing import Sequence
 
-
 from uav_marl.errors import UsageError
 
 
 class _Parser(argparse.ArgumentParser):
+    """One-line errors (exit 2) and defaults shown in every ``--help``."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str):  # one line, exit 2 (argparse's default prints the usage too)
         self.exit(2, f"{self.prog}: error: {message}\n")
 
@@ -88,8 +93,12 @@ def _scenario(name: str, n_uavs: int | None):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="uav-marl", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    import uav_marl
+
+    parser = _Parser(prog="uav-marl", description=__doc__.splitlines()[0].split(": ", 1)[1],
+                     epilog="example: uav-marl benchmark --quick    (then: uav-marl COMMAND --help)")
+    parser.add_argument("--version", action="version", version=f"uav-marl {uav_marl.__version__}")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     _add_render(sub)
     from uav_marl import evaluation, experiments, learning
 
@@ -105,6 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return 2
     from uav_marl.threads import limit_threads
 
     limit_threads(getattr(args, "threads", None) or 1)

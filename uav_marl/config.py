@@ -129,7 +129,7 @@ class ScenarioConfig:
     def n_cells(self) -> int:
         return self.width * self.height
 
-    def replace(self, **overrides: Any) -> "ScenarioConfig":
+    def replace(self, **overrides: Any) -> ScenarioConfig:
         """A copy with some fields changed (validated; unknown names rejected; ``max_cycles`` is
         PettingZoo's name for ``max_steps``)."""
         overrides = resolve_aliases(overrides)

@@ -694,7 +694,8 @@ def add_commands(sub) -> None:
     b.add_argument("--params", default=None, help="JSON file {method: {param: value}}")
     b.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES,
                    help="learned methods: how actions are picked from the policy")
-    b.add_argument("--out-dir", default=None, help="default runs/benchmark (quick: runs/benchmark/quick); the committed tables: results/benchmark")
+    b.add_argument("--out-dir", default=None, help="default runs/benchmark (quick: runs/benchmark/quick); "
+                   "the committed tables: results/benchmark")
     b.set_defaults(func=_benchmark)
 
 

@@ -1,7 +1,8 @@
 """Frames like the paper's Fig. 5: target-probability and search-status heatmaps, UAVs and targets.
 
 The team view (``render_agent=None``) shows, per cell, ``P`` of the UAV whose information there
-is the most recent, and the max over UAVs of ``E / t``; with ``render_agent="uav_k"`` the maps are that UAV's own. UAVs are white triangles with
+is the most recent, and the max over UAVs of ``E / t``; with ``render_agent="uav_k"`` the maps are
+that UAV's own. UAVs are white triangles with
 their sensing discs, targets red crosses; the title carries the step and the metrics so far.
 """
 
@@ -15,8 +16,8 @@ import numpy as np
 
 class Renderer:
     def __init__(self, env):
-        from matplotlib.figure import Figure
         from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
         self.env = env
         c = env.config

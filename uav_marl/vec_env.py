@@ -96,7 +96,7 @@ class TrainingEnv(ParallelEnv):
         return self.env.metrics()
 
 
-def make_vec_env(config: ScenarioConfig, n_copies: int, include_state: bool = False) -> "UavVecEnv":
+def make_vec_env(config: ScenarioConfig, n_copies: int, include_state: bool = False) -> UavVecEnv:
     import supersuit as ss
 
     markov = ss.pettingzoo_env_to_vec_env_v1(TrainingEnv(config, include_state))

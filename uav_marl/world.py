@@ -13,6 +13,7 @@ controller run on the same episode seed meets the same targets.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
@@ -79,12 +80,17 @@ def _check_positions(value, shape: tuple[int, int], size: tuple[int, int], name:
     return array.astype(np.int64) if integer else array.copy()
 
 
+@functools.lru_cache(maxsize=64)
 def disc_offsets(radius: float) -> np.ndarray:
-    """Integer offsets ``(dx, dy)`` with ``dx^2 + dy^2 <= radius^2`` (29 for radius 3)."""
+    """Integer offsets ``(dx, dy)`` with ``dx^2 + dy^2 <= radius^2`` (29 for radius 3).
+
+    Cached per radius (controllers ask for it every step); the array is read-only."""
     r = int(np.floor(radius))
     dx, dy = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij")
     inside = dx**2 + dy**2 <= radius**2 + 1e-9
-    return np.stack([dx[inside], dy[inside]], axis=1)
+    offsets = np.stack([dx[inside], dy[inside]], axis=1)
+    offsets.flags.writeable = False
+    return offsets
 
 
 def pairwise_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
