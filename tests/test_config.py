@@ -38,7 +38,7 @@ BAD = [
     ("p_false_alarm", -0.1, r"\[0, 1\]"),
     ("decay", 1.5, r"\[0, 1\]"),
     ("sensing_radius", 0, r"in \(0, 20\]"),
-    ("comm_radius", -1, r"in \[0, 40\]"),
+    ("comm_radius", -1, ">= 0"),
     ("target_speed", -0.5, r"in \[0, 20\]"),
     ("target_motion", "teleport", "random_walk"),
 ]
@@ -97,7 +97,7 @@ def test_static_targets():
     ("target_speed", 100, "target_speed must be in"),
     ("sensing_radius", float("inf"), "sensing_radius must be a finite real number"),
     ("sensing_radius", 1e9, "sensing_radius must be in (0, 20]"),
-    ("comm_radius", 1e9, "comm_radius must be in [0, 40]"),
+    ("comm_radius", float("inf"), "comm_radius must be a finite real number"),
     ("width", 3000, "width must be at most 2000"),
     ("n_uavs", 20_000, "n_uavs must be at most"),
     ("p_detect", "0.9", "p_detect must be a finite real number"),

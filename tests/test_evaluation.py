@@ -207,3 +207,13 @@ def test_killed_parent_takes_its_workers_with_it(tmp_path):
         alive = [p for p in workers if os.path.exists(f"/proc/{p}") and
                  "zombie" not in open(f"/proc/{p}/status").read().lower()]
     assert not alive, f"workers {alive} outlived their parent"
+
+
+def test_zero_valued_keys_are_rows_like_any_other(tmp_path):
+    """``comm_radius = 0`` (NoCom) is a key value, not an empty field."""
+    nocom = [EpisodeTask("random", "20x20", 2, 5 + k, overrides={"max_steps": 10, "comm_radius": 0.0})
+             for k in range(2)]
+    out = tmp_path / "ep.csv"
+    assert run_tasks(nocom, out, jobs=1) == 2
+    assert run_tasks(nocom, out, jobs=1) == 0
+    assert (ev.read_rows(out).comm_radius == 0).all()

@@ -19,7 +19,7 @@ def test_convergence_writes_curves_summary_and_panels(tmp_path, monkeypatch, cap
     out = tmp_path / "conv"
     curves = pd.read_csv(out / "curves.csv")
     assert set(curves.algo) == {"ippo", "mappo"} and set(curves.seed) == {0, 1}
-    assert {"env_steps", "agent_steps", "source", "action_mode", "episode_reward", "observation_rate",
+    assert {"env_steps", "agent_steps", "source", "action_mode", "mean_uav_return", "observation_rate",
             "exploration_rate", "entropy"} <= set(curves.columns)
     summary = pd.read_csv(out / "summary.csv")
     assert set(summary.algo) == {"ippo", "mappo"}

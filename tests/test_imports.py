@@ -13,7 +13,7 @@ LAYERS = {
     "uav_marl.errors": 0, "uav_marl.paths": 0, "uav_marl.threads": 0,
     "uav_marl.config": 1,
     "uav_marl.registry": 2,
-    "uav_marl.belief": 3,
+    "uav_marl.belief": 3, "uav_marl.rewards": 3, "uav_marl.metrics": 3,
     "uav_marl.world": 4,
     "uav_marl.render": 5,
     "uav_marl.env": 6,

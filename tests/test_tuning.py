@@ -117,25 +117,40 @@ def test_a_trial_that_never_sent_a_heartbeat_does_not_hang_the_study(tmp_path):
     assert study.trials[orphan.number].state == optuna.trial.TrialState.FAIL
 
 
-def test_nan_loss_prunes_and_reports_reach_the_pruner(tmp_path, monkeypatch):
-    import uav_marl.learning as learning
+TINY_PPO = {"n_envs": 2, "n_steps": 8, "batch_size": 16, "n_epochs": 1, "features_dim": 16, "channels": 4,
+            "hidden": 8, "lstm_hidden": 8}
+
+
+class AlwaysPrune(optuna.pruners.BasePruner):
+    def prune(self, study, trial):
+        return True
+
+
+def test_the_pruner_stops_training_through_the_trial_eval_callback(tmp_path):
+    import pandas as pd
+
     from tuning import study as st
 
-    calls = []
+    objective = st.Objective("ippo", "train", [2], 1, "sum", False, 1, 64, 16, tmp_path)
+    study = optuna.create_study(direction="maximize", pruner=AlwaysPrune())
+    trial = study.ask()
+    with pytest.raises(optuna.TrialPruned, match="stopped by a callback at 16 env steps"):
+        objective._train(trial, dict(TINY_PPO))
+    assert set(study.trials[0].intermediate_values) == {16}
+    curve = pd.read_csv(next(tmp_path.glob("runs/*/train__ippo__0/learning_curve.csv")))
+    assert curve.env_steps.max() == 16  # training stopped at the first report, not at 64
 
-    def fake_train(spec, resume, progress, on_evaluation, threads):
-        calls.append(spec.params)
-        on_evaluation(5000, {"spread": {"observation_rate": 0.1, "exploration_rate": 0.2, "episode_reward": 1.0}})
-        raise FloatingPointError("training loss became nan")
 
-    monkeypatch.setattr(learning, "train", fake_train)
-    objective = st.Objective("ippo", "train", [2], 1, "sum", False, 1, 10_000, 5000, tmp_path)
+def test_nan_loss_prunes_the_trial(tmp_path, monkeypatch):
+    from stable_baselines3 import PPO
+
+    from tuning import study as st
+
+    monkeypatch.setattr(PPO, "train", lambda self: self.logger.record("train/loss", float("nan")))
+    objective = st.Objective("ippo", "train", [2], 1, "sum", False, 1, 64, 1000, tmp_path)
     study = optuna.create_study(direction="maximize")
-    study.optimize(objective, n_trials=1)
-    t = study.trials[0]
-    assert t.state == optuna.trial.TrialState.PRUNED
-    assert t.intermediate_values == {5000: pytest.approx(0.3)}
-    assert calls and "learning_rate" in calls[0]
+    with pytest.raises(optuna.TrialPruned, match="nan"):
+        objective._train(study.ask(), dict(TINY_PPO))
 
 
 @pytest.mark.parametrize("args,needle", [

@@ -39,12 +39,9 @@ def test_disc_has_29_cells():
 
 def test_action_order_and_mask_at_corner():
     env = uav_marl.parallel_env(width=6, height=4, n_uavs=1, n_targets=1)
-    env.reset(seed=0)
-    env.world.uav_positions[:] = [[0, 0]]
-    env.world.masks = env.world._mask_table[0, 0]
-    env.world.masks = env.world.masks[None]
+    _, infos = env.reset(seed=0, options={"uav_positions": [[0, 0]]})
     # 0 stay, N(+y), NE, E, SE, S, SW, W, NW
-    np.testing.assert_array_equal(env.world.masks[0], [1, 1, 1, 1, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(infos["uav_0"]["action_mask"], [1, 1, 1, 1, 0, 0, 0, 0, 0])
     env.step({"uav_0": 2})  # NE
     assert env.uav_positions.tolist() == [[1, 1]]
     np.testing.assert_array_equal(MOVES[1], [0, 1])
@@ -52,9 +49,7 @@ def test_action_order_and_mask_at_corner():
 
 def test_unavailable_action_stays_and_bad_action_raises():
     env = uav_marl.parallel_env(width=6, height=4, n_uavs=1, n_targets=1)
-    env.reset(seed=0)
-    env.world.uav_positions[:] = [[5, 3]]
-    env.world.masks = env.world._mask_table[5, 3][None]
+    env.reset(seed=0, options={"uav_positions": [[5, 3]]})
     env.step({"uav_0": 1})  # N would leave the grid
     assert env.uav_positions.tolist() == [[5, 3]]
     for bad in (9, -1, 2.5, None, "up"):
@@ -62,6 +57,18 @@ def test_unavailable_action_stays_and_bad_action_raises():
             env.step({"uav_0": bad})
     with pytest.raises(ValueError, match="unknown agent"):
         env.step({"uav_7": 0})
+
+
+def test_reset_options_fix_positions_and_are_checked():
+    env = uav_marl.parallel_env(width=6, height=4, n_uavs=2, n_targets=1)
+    env.reset(seed=0, options={"uav_positions": [[1, 1], [1, 1]], "target_positions": [[2.5, 3.5]]})
+    assert env.uav_positions.tolist() == [[1, 1], [1, 1]] and env.target_cells.tolist() == [[2, 3]]
+    for bad, needle in [({"uav_positions": [[6, 0], [0, 0]]}, "must lie in"),
+                        ({"uav_positions": [[0, 0]]}, "shape"),
+                        ({"uav_positions": [[0.5, 0], [0, 0]]}, "integer cells"),
+                        ({"target_positions": [[float("nan"), 0]]}, "finite")]:
+        with pytest.raises(ValueError, match=needle):
+            env.reset(seed=0, options=bad)
 
 
 def test_ground_truth_is_read_only():
@@ -182,11 +189,8 @@ def test_search_status_never_decreases_in_env():
 
 def test_reward_by_hand():
     env = uav_marl.parallel_env(width=20, height=20, n_uavs=2, n_targets=2, target_speed=0, comm_radius=0)
-    env.reset(seed=0)
-    w = env.world
-    w.uav_positions[:] = [[5, 5], [9, 5]]  # 4 apart: within 2 R_s = 6
-    w.target_positions[:] = [[5.5, 7.5], [15.2, 15.2]]  # cells (5, 7) and (15, 15)
-    w.masks = w._mask_table[w.uav_positions[:, 0], w.uav_positions[:, 1]]
+    # UAVs 4 apart: within 2 R_s = 6; targets in cells (5, 7) and (15, 15).
+    env.reset(seed=0, options={"uav_positions": [[5, 5], [9, 5]], "target_positions": [[5.5, 7.5], [15.2, 15.2]]})
     _, rewards, *_ = env.step({"uav_0": 0, "uav_1": 0})
     rs = 3.0
     # r1: UAV 0 sees target 0 at distance 2; UAV 1 at distance hypot(4, 2) > 3 sees nothing.

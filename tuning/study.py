@@ -13,7 +13,7 @@
   and is recorded as FAIL with the user attribute ``surplus``; it is never counted or exported as
   a result.
 - Objective: the evaluation harness on the benchmark's episode seeds (``SEED_BASE + k``), metric
-  ``observation_rate``, ``exploration_rate``, ``episode_reward`` (mean per-UAV return) or ``sum``
+  ``observation_rate``, ``exploration_rate``, ``mean_uav_return`` (mean per-UAV return) or ``sum``
   (observation + exploration rate); ``--pareto`` optimises (observation rate, exploration rate).
   Learned methods train for ``--timesteps`` environment steps, report their periodic evaluations
   to the pruner and turn a NaN loss into a pruned trial.
@@ -45,12 +45,13 @@ from uav_marl.evaluation import (
     run_chunk,
     write_atomic,
 )
+from uav_marl.learning import EvaluationCallback, RunSpec, TrainingStopped, train
 from uav_marl.rollout import ACTION_MODES
 
 # Heartbeat retries and fail_stale_trials are stable in practice but flagged experimental.
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
 
-METRICS = ("observation_rate", "exploration_rate", "episode_reward", "sum")
+METRICS = ("observation_rate", "exploration_rate", "mean_uav_return", "sum")
 DEFAULT_DIR = Path("runs/tuning")
 DEFAULT_STORAGE = f"sqlite:///{DEFAULT_DIR / 'studies.db'}"
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
@@ -141,7 +142,7 @@ class Objective:
         return {
             "observation_rate": float(np.mean([r["observation_rate"] for r in rows])),
             "exploration_rate": float(np.mean([r["exploration_rate"] for r in rows])),
-            "episode_reward": float(np.mean([r["mean_uav_return"] for r in rows])),
+            "mean_uav_return": float(np.mean([r["mean_uav_return"] for r in rows])),
         }
 
     def value(self, m: dict[str, float]):
@@ -164,26 +165,36 @@ class Objective:
         return self.value(metrics)
 
     def _train(self, trial: optuna.Trial, params: dict[str, Any]):
-        from uav_marl.learning import RunSpec, train
         from uav_marl.policies import load_policy
 
         spec = RunSpec(self.method, "train", seed=trial.number, timesteps=self.timesteps,
                        out=str(self.out_dir / "runs" / f"trial_{trial.number:04d}"), params=params,
                        eval_every=self.eval_every, eval_episodes=3, final_eval_episodes=1,
                        checkpoint_every=self.eval_every, eval_modes=(self.action_mode,))
-
-        def report(env_steps: int, results: dict[str, dict[str, float]]) -> None:
-            if self.pareto or env_steps == 0:
-                return  # Optuna prunes single-objective studies only
-            trial.report(float(self.value(results[self.action_mode])), env_steps)
-            if trial.should_prune():
-                raise optuna.TrialPruned(f"pruned at {env_steps} env steps")
-
         try:
-            train(spec, resume=True, progress=False, on_evaluation=report, threads=1)
+            train(spec, resume=True, progress=False, threads=1, evaluation_class=TrialEvalCallback,
+                  evaluation_kwargs={"trial": trial, "objective": self})
+        except TrainingStopped as exc:  # the pruner said so
+            raise optuna.TrialPruned(str(exc)) from None
         except FloatingPointError as exc:  # NaN loss: prune instead of crashing the study
             raise optuna.TrialPruned(str(exc)) from exc
         return load_policy(spec.directory / "policy.json", expect_method=self.method)
+
+
+class TrialEvalCallback(EvaluationCallback):
+    """rl-baselines3-zoo's ``TrialEvalCallback`` shape: each periodic evaluation is reported to the
+    trial; when the pruner says so, training stops (``_on_step`` returns False)."""
+
+    def __init__(self, *args, trial: optuna.Trial, objective: Objective, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.trial, self.objective, self.is_pruned = trial, objective, False
+
+    def on_evaluation(self, env_steps: int, results: dict[str, dict[str, float]]) -> bool:
+        if self.objective.pareto or env_steps == 0:
+            return True  # Optuna prunes single-objective studies only
+        self.trial.report(float(self.objective.value(results[self.objective.action_mode])), env_steps)
+        self.is_pruned = self.trial.should_prune()
+        return not self.is_pruned
 
 
 # ---------------------------------------------------------------------------------- workers
@@ -290,7 +301,7 @@ def export(study: optuna.Study, method: str, metric: str, pareto: bool, out_dir:
     result = {"method": method, "study": study.study_name, "metric": "pareto" if pareto else metric,
               "value": value, "trial": best.number, "params": params_of(best, method),
               "metrics": {k: best.user_attrs.get(k)
-                          for k in ("observation_rate", "exploration_rate", "episode_reward")}}
+                          for k in ("observation_rate", "exploration_rate", "mean_uav_return")}}
     write_atomic(out_dir / "best_params.json", json.dumps(result, indent=2))
     _plots(study, pareto, out_dir)
     return result

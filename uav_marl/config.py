@@ -107,8 +107,8 @@ class ScenarioConfig:
                 f"ScenarioConfig.sensing_radius must be in (0, {side}] (the larger grid side), "
                 f"got {self.sensing_radius!r}"
             )
-        if not 0 <= self.comm_radius <= 2 * side:
-            raise ValueError(f"ScenarioConfig.comm_radius must be in [0, {2 * side}], got {self.comm_radius!r}")
+        if self.comm_radius < 0:
+            raise ValueError(f"ScenarioConfig.comm_radius must be >= 0, got {self.comm_radius!r}")
         for name in ("w_track", "w_explore", "w_overlap"):
             if abs(getattr(self, name)) > MAX_WEIGHT:
                 raise ValueError(

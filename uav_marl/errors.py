@@ -1,5 +1,7 @@
 """Errors the command line reports in one line with exit status 2."""
 
 
-class UsageError(Exception):
-    """Bad input from the command line: reported in one line, exit status 2, nothing written."""
+class UsageError(ValueError):
+    """Bad input (a command-line flag, a run folder in the way): reported by the command line in
+    one line, exit status 2, nothing written. A ``ValueError``, like every bad-input error of the
+    library."""

@@ -33,6 +33,7 @@ import numpy as np
 
 from uav_marl import registry
 from uav_marl.config import SCENARIOS, ScenarioConfig, get_scenario
+from uav_marl.metrics import DIAGNOSTICS, PAPER_METRICS, RETURNS
 from uav_marl.paths import shipped_models
 from uav_marl.rollout import ACTION_MODES, NATIVE_MODE, controller_seed, run_episodes
 from uav_marl.threads import worker_initializer
@@ -42,8 +43,7 @@ SEED_BASE = 10_000
 #: The action mode learned methods are evaluated with unless told otherwise (README: why).
 DEFAULT_ACTION_MODE = "spread"
 
-METRICS = ("observation_rate", "exploration_rate", "observation_rate_std", "mean_uav_return", "team_return",
-           "colocated_fraction", "distinct_cells", "uavs_per_observed_target")
+METRICS = (*PAPER_METRICS, *RETURNS, *DIAGNOSTICS)
 ROW_FIELDS = (
     "method", "params", "run", "action_mode", "scenario", "width", "height", "n_uavs", "n_targets",
     "sensing_radius", "comm_radius", "seed", *METRICS, "steps", "wall_seconds",
@@ -132,13 +132,23 @@ def make_predictor(method: str, params: dict[str, Any] | None = None, model: str
         raise HarnessError(f"no model file {path}")
     try:
         if path.suffix == ".json":
-            return load_policy(path, expect_method=method)
-        return load_sb3_policy(path, method)
+            return load_policy(path, expect_method=method, device=DEVICE["name"])
+        return load_sb3_policy(path, method, device=DEVICE["name"])
     except ValueError as exc:
         raise HarnessError(str(exc)) from None
 
 
 _PREDICTORS: dict[tuple, Any] = {}
+#: Torch device of learned predictors in this process (``--device``; worker processes inherit it).
+DEVICE = {"name": "cpu"}
+
+
+def set_device(device: str) -> None:
+    from uav_marl.policies import resolve_device
+
+    resolve_device(device)  # fails here on a bad or missing device
+    DEVICE["name"] = device
+    _PREDICTORS.clear()
 
 
 def cached_predictor(method: str, params: dict[str, Any] | None, model: str | None):
@@ -281,10 +291,10 @@ def read_rows(path: str | Path, warn: bool = True):
                 continue
             row = dict(zip(ROW_FIELDS, values))
             try:
+                if not all(row[k] for k in KEY_FIELDS):  # the raw strings: no key may be empty
+                    raise ValueError
                 for name in _NUMERIC:
                     row[name] = float(row[name])
-                if not all(row[k] for k in KEY_FIELDS):
-                    raise ValueError
             except ValueError:
                 bad.append(line)
                 continue
@@ -609,6 +619,7 @@ def method_tasks(method: str, scenario: str, uavs: Sequence[int], episodes: int,
 
 def _evaluate(args) -> None:
     _check_common(args)
+    set_device(args.device)
     params = load_params_file(args.params, [args.method]).get(args.method)
     make_predictor(args.method, params, args.model)  # fail early: missing model, bad params
     uavs = args.uavs or [SCENARIOS[args.scenario].n_uavs]
@@ -630,6 +641,7 @@ def benchmark_tasks(methods, scales, uavs, episodes, seed, params_by_method,
 
 def _benchmark(args) -> None:
     _check_common(args)
+    set_device(args.device)
     methods = args.methods or available_methods()
     params = load_params_file(args.params, methods) if args.params else {}
     for m in methods:
@@ -677,6 +689,8 @@ def add_commands(sub) -> None:
                         "default: every shipped seed")
     p.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES,
                    help="learned methods: how actions are picked from the policy")
+    p.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"),
+                   help="torch device of learned policies (auto = CUDA when torch sees it)")
     p.add_argument("--out", default="runs/evaluate/episodes.csv", help="episodes CSV (appended; rerun to resume)")
     p.set_defaults(func=_evaluate)
 
@@ -694,6 +708,8 @@ def add_commands(sub) -> None:
     b.add_argument("--params", default=None, help="JSON file {method: {param: value}}")
     b.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES,
                    help="learned methods: how actions are picked from the policy")
+    b.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"),
+                   help="torch device of learned policies (auto = CUDA when torch sees it)")
     b.add_argument("--out-dir", default=None, help="default runs/benchmark (quick: runs/benchmark/quick); "
                    "the committed tables: results/benchmark")
     b.set_defaults(func=_benchmark)

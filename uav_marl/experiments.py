@@ -21,7 +21,7 @@ from uav_marl.learning import RunSpec, check_train_params, ship_run, train
 from uav_marl.rollout import ACTION_MODES
 from uav_marl.threads import worker_initializer
 
-CURVE_METRICS = (("episode_reward", "episode reward per UAV"), ("observation_rate", "average observation rate"),
+CURVE_METRICS = (("mean_uav_return", "episode reward per UAV"), ("observation_rate", "average observation rate"),
                  ("exploration_rate", "average exploration rate"))
 
 
@@ -38,7 +38,7 @@ def collect_curves(specs: list[RunSpec]):
     for spec in specs:
         path = spec.directory / "learning_curve.csv"
         if path.exists() and path.stat().st_size:
-            df = pd.read_csv(path)
+            df = pd.read_csv(path).rename(columns={"episode_reward": "mean_uav_return"})  # 0.1 name
             df.insert(0, "seed", spec.seed)
             df.insert(0, "algo", spec.algo)
             frames.append(df)
@@ -57,6 +57,7 @@ def collect_finals(specs: list[RunSpec]):
         final = json.loads(path.read_text())
         for mode, metrics in final.items():
             if isinstance(metrics, dict):
+                metrics = {("mean_uav_return" if k == "episode_reward" else k): v for k, v in metrics.items()}
                 rows.append({"algo": spec.algo, "seed": spec.seed, "action_mode": mode, **metrics})
     return pd.DataFrame(rows)
 
@@ -173,7 +174,7 @@ def _convergence(args) -> None:
     summary = summarize_finals(finals)
     write_atomic(out / "summary.csv", summary.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
     plot = plot_fig4(curves, out / "fig4.png")
-    cols = ["algo", "action_mode", "seeds", "episode_reward_mean", "observation_rate_mean", "exploration_rate_mean"]
+    cols = ["algo", "action_mode", "seeds", "mean_uav_return_mean", "observation_rate_mean", "exploration_rate_mean"]
     print(summary[cols].to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     print(f"wrote {out / 'curves.csv'}, {out / 'final_eval.csv'}, {out / 'summary.csv'}, {plot}")
     if args.ship:
@@ -181,6 +182,153 @@ def _convergence(args) -> None:
             if (spec.directory / "final_eval.json").exists():
                 ship_run(spec.directory, spec.algo, spec.seed)
         print("shipped the finished runs' policies to results/models/")
+
+
+# ---------------------------------------------------------------------------------- Fig. 5
+FIG5_STEPS = (30, 180)
+
+
+def fig5_snapshots(method: str, seed: int, model: str | None = None, action_mode: str | None = None,
+                   steps: tuple[int, ...] = FIG5_STEPS) -> tuple[dict, dict]:
+    """One episode of ``method`` on the training scenario: the team's maps and the true positions at
+    each step of ``steps`` (through the harness's rollout), and the episode's result row."""
+    from uav_marl.config import get_scenario
+    from uav_marl.evaluation import EpisodeTask, cached_predictor
+    from uav_marl.render import team_maps
+    from uav_marl.rollout import run_episodes
+
+    task = EpisodeTask(method, "train", get_scenario("train").n_uavs, seed, model=model, action_mode=action_mode)
+    shots: dict[int, dict] = {}
+
+    def grab(_, env):
+        if env.t in steps:
+            prob, status = team_maps(env.world)
+            shots[env.t] = {"probability": prob, "search_status": status, "uavs": env.world.uav_positions.copy(),
+                            "targets": env.world.target_cells.copy(), **env.metrics()}
+
+    (result,) = run_episodes(cached_predictor(method, None, model), task.config(), [seed], method=method,
+                             action_mode=task.mode, on_step=grab)
+    return shots, {**result, "method": method, "seed": seed, "action_mode": task.mode, "run": task.identity[1]}
+
+
+def plot_fig5(shots: dict, info: dict, path: Path) -> Path:
+    """The paper's Fig. 5 layout: rows t = 30 and t = 180, columns the team's target-probability map
+    and search-status map, UAVs and targets marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    steps = sorted(shots)
+    fig, axes = plt.subplots(len(steps), 2, figsize=(10.4, 4.6 * len(steps)), squeeze=False)
+    for r, t in enumerate(steps):
+        shot = shots[t]
+        for c, (key, title, cmap) in enumerate((("probability", "target probability P", "viridis"),
+                                                ("search_status", "search status E / t", "magma"))):
+            ax = axes[r, c]
+            w, h = shot[key].shape
+            img = ax.imshow(shot[key].T, origin="lower", extent=(-0.5, w - 0.5, -0.5, h - 0.5), vmin=0, vmax=1,
+                            cmap=cmap)
+            fig.colorbar(img, ax=ax, fraction=0.046, pad=0.03)
+            ax.plot(shot["uavs"][:, 0], shot["uavs"][:, 1], "w^", ms=9, mec="k")
+            ax.plot(shot["targets"][:, 0], shot["targets"][:, 1], "rx", ms=9, mew=2.5)
+            ax.set_title(f"t = {t}: {title}", fontsize=10)
+            ax.set_xlabel("x (cells)")
+            ax.set_ylabel("y (cells)")
+    handles = [Line2D([], [], marker="^", color="w", mec="k", ls="", ms=9, label="UAV"),
+               Line2D([], [], marker="x", color="r", mew=2.5, ls="", ms=9, label="target (true cell)")]
+    fig.legend(handles=handles, loc="lower center", ncol=2, frameon=False, fontsize=9)
+    fig.suptitle(f"Fig. 5: {info['method']} ({info['run']}, {info['action_mode']} actions), training scenario, "
+                 f"episode seed {info['seed']}: team view of the fused maps", fontsize=10)
+    fig.tight_layout(rect=(0, 0.04, 1, 0.97))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def _fig5(args) -> None:
+    shots, info = fig5_snapshots(args.method, args.seed, args.model, args.action_mode)
+    out = Path(args.out)
+    plot = plot_fig5(shots, info, out / "fig5.png")
+    meta = {k: info[k] for k in ("method", "run", "seed", "action_mode", "observation_rate", "exploration_rate")}
+    meta["snapshots"] = {t: {k: shots[t][k] for k in ("observation_rate", "exploration_rate")} for t in shots}
+    write_atomic(out / "fig5.json", json.dumps(meta, indent=2) + "\n")
+    print(f"wrote {plot} and {out / 'fig5.json'} ({info['method']} {info['run']}, seed {args.seed})")
+
+
+# ---------------------------------------------------------------------------------- Fig. 6
+FIG6_RADII = (1, 2, 3, 4, 5)
+FIG6_COMM = {"Com": 6.0, "NoCom": 0.0}
+
+
+def fig6_tasks(methods, radii, episodes: int, seed: int, action_modes):
+    from uav_marl.config import get_scenario
+    from uav_marl.evaluation import method_tasks
+
+    n = get_scenario("train").n_uavs
+    return [t for m in methods for r in radii for comm in FIG6_COMM.values()
+            for t in method_tasks(m, "train", [n], episodes, seed, action_modes=action_modes,
+                                  overrides={"sensing_radius": float(r), "comm_radius": comm})]
+
+
+def plot_fig6(summary, path: Path) -> Path:
+    """Reward, observation rate and exploration rate against R_s, Com (solid) and NoCom (dashed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from uav_marl.evaluation import method_label
+
+    panels = (("mean_uav_return", "episode reward per UAV"), ("observation_rate", "average observation rate"),
+              ("exploration_rate", "average exploration rate"))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    labels = list(dict.fromkeys(method_label(m, p, a) for m, p, a in
+                                zip(summary.method, summary.params, summary.action_mode)))
+    handles = {}
+    for ax, (metric, ylabel) in zip(axes, panels):
+        for (method, params, mode, comm), g in summary.groupby(["method", "params", "action_mode", "comm_radius"]):
+            label = method_label(method, params, mode)
+            g = g.sort_values("sensing_radius")
+            color = f"C{labels.index(label) % 10}"
+            style = "-" if comm > 0 else "--"
+            (line,) = ax.plot(g.sensing_radius, g[f"{metric}_mean"], style, marker="o", color=color)
+            ax.fill_between(g.sensing_radius, g[f"{metric}_ci_low"], g[f"{metric}_ci_high"], color=color, alpha=0.12)
+            handles.setdefault(f"{label}, {'Com' if comm > 0 else 'NoCom'}", line)
+        ax.set_xlabel("sensing radius R_s (cells)")
+        ax.set_ylabel(ylabel)
+        ax.set_xticks(sorted(set(summary.sensing_radius)))
+        ax.grid(alpha=0.3)
+    fig.legend(list(handles.values()), list(handles), loc="center right", fontsize=8, frameon=False)
+    fig.suptitle("Fig. 6: training scenario (20x20, 5 UAVs, 7 targets); solid = Com (R_c = 6), dashed = NoCom "
+                 "(R_c = 0); bands = 95% bootstrap intervals", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 0.87, 0.94))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def _fig6(args) -> None:
+    from uav_marl.evaluation import available_methods, read_rows, rows_of, run_tasks, summarize
+
+    methods = args.methods or [m for m in available_methods() if m in ("acmommt", "aco") or registry.get(m).learned]
+    out = Path(args.out)
+    tasks = fig6_tasks(methods, args.radii, args.episodes, args.seed, args.action_modes)
+    run_tasks(tasks, out / "episodes.csv", jobs=args.jobs, desc="fig6")
+    summary = summarize(rows_of(tasks, read_rows(out / "episodes.csv")))
+    write_atomic(out / "summary.csv", summary.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
+    plot = plot_fig6(summary, out / "fig6.png")
+    cols = ["method", "action_mode", "sensing_radius", "comm_radius", "runs", "episodes", "mean_uav_return_mean",
+            "observation_rate_mean", "exploration_rate_mean"]
+    print(summary[cols].to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    print(f"wrote {out / 'episodes.csv'}, {out / 'summary.csv'}, {plot}")
 
 
 def add_commands(sub) -> None:
@@ -200,3 +348,31 @@ def add_commands(sub) -> None:
     c.add_argument("--out", default="runs/convergence", help="the committed results: results/convergence")
     c.add_argument("--ship", action="store_true", help="copy the finished policies to results/models/")
     c.set_defaults(func=_convergence)
+
+    from uav_marl.evaluation import DEFAULT_ACTION_MODE, SEED_BASE
+
+    f5 = esub.add_parser("fig5", help="Fig. 5: the team's maps at t = 30 and t = 180 of one episode",
+                         description="Fig. 5: one episode of a method on the training scenario; the team's "
+                                     "probability and search-status maps at t = 30 and t = 180.",
+                         epilog="example: uav-marl experiment fig5 --method mappo --out results/paper")
+    f5.add_argument("--method", default="mappo", choices=registry.names())
+    f5.add_argument("--model", default=None, help="learned: a policy .json (default: the first shipped seed)")
+    f5.add_argument("--action-mode", default=None, choices=ACTION_MODES,
+                    help=f"learned (default {DEFAULT_ACTION_MODE})")
+    f5.add_argument("--seed", type=int, default=SEED_BASE, help="episode seed")
+    f5.add_argument("--out", default="runs/paper")
+    f5.set_defaults(func=_fig5)
+
+    f6 = esub.add_parser("fig6", help="Fig. 6: metrics against the sensing radius, with and without communication",
+                         description="Fig. 6: every shipped learned method (and A-CMOMMT, ACO) run at sensing radii "
+                                     "1-5, communication on (R_c = 6) and off (R_c = 0), on the training scenario.",
+                         epilog="example: uav-marl experiment fig6 --episodes 10 --out results/paper/fig6")
+    f6.add_argument("--methods", nargs="+", default=None, choices=registry.names(),
+                    help="default: every shipped learned method, acmommt and aco")
+    f6.add_argument("--radii", type=float, nargs="+", default=list(FIG6_RADII))
+    f6.add_argument("--episodes", type=int, default=10, help="episodes per point (and per training seed)")
+    f6.add_argument("--seed", type=int, default=SEED_BASE, help="first episode seed")
+    f6.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES)
+    f6.add_argument("--jobs", type=int, default=2)
+    f6.add_argument("--out", default="runs/paper/fig6")
+    f6.set_defaults(func=_fig6)

@@ -20,7 +20,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -152,10 +152,10 @@ def policy_predictor(model, algo: str, obs_size: int):
     """The policy of an SB3 model being trained (or loaded) as a batched harness predictor."""
     from uav_marl.policies import PolicyPredictor
 
-    return PolicyPredictor(model.policy, algo, registry.get(algo).recurrent, obs_size)
+    return PolicyPredictor(model.policy, algo, registry.get(algo).recurrent, obs_size, device=model.device)
 
 
-EVAL_METRICS = ("episode_reward", "observation_rate", "exploration_rate", "colocated_fraction", "distinct_cells",
+EVAL_METRICS = ("mean_uav_return", "observation_rate", "exploration_rate", "colocated_fraction", "distinct_cells",
                 "uavs_per_observed_target")
 
 
@@ -163,14 +163,11 @@ def evaluate_policy(predictor, algo: str, config: ScenarioConfig, seeds: Sequenc
                     action_mode: str) -> dict[str, float]:
     """Means over the episodes of ``seeds`` (run in lockstep): return per UAV, rates, diagnostics."""
     rows = run_episodes(predictor, config, seeds, method=algo, action_mode=action_mode)
-    out = {"episode_reward": float(np.mean([r["mean_uav_return"] for r in rows]))}
-    for key in EVAL_METRICS[1:]:
-        out[key] = float(np.nanmean([r[key] for r in rows]))
-    return out
+    return {key: float(np.nanmean([r[key] for r in rows])) for key in EVAL_METRICS}
 
 
 # ---------------------------------------------------------------------------------- runs
-CURVE_FIELDS = ("env_steps", "agent_steps", "source", "action_mode", "episodes", "episode_reward",
+CURVE_FIELDS = ("env_steps", "agent_steps", "source", "action_mode", "episodes", "mean_uav_return",
                 "observation_rate", "exploration_rate", "entropy", "wall_seconds")
 #: ``source`` of a learning-curve row: periodic evaluation on fixed seeds, or the training rollouts.
 CURVE_SOURCES = ("eval", "rollout")
@@ -198,6 +195,8 @@ class RunSpec:
 
     def __post_init__(self) -> None:
         registry.get(self.algo)
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
         if self.scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {self.scenario!r}; choose from {', '.join(SCENARIOS)}")
         for name in ("timesteps", "eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every"):
@@ -223,65 +222,95 @@ def _mean(values) -> float:
     return float(np.mean(values)) if len(values) else float("nan")
 
 
-class RunCallback(BaseCallback):
-    """Progress bar, learning curve (periodic evaluation in each action mode, and the training
-    rollouts' own episodes), checkpoints and the NaN guard, all counted in environment steps.
+class TrainingStopped(Exception):
+    """A callback stopped training early (``_on_step`` returned False): e.g. a pruned trial."""
 
-    ``listeners``: callables ``(env_steps, {mode: metrics})`` told of every evaluation (the
-    tuner's pruning); they may raise to stop training.
-    """
 
-    def __init__(self, spec: RunSpec, config: ScenarioConfig, start_steps: int, curve_path: Path, bar=None,
-                 listeners: Sequence[Callable[[int, dict], None]] = ()):
+class _EnvStepCallback(BaseCallback):
+    """Base of the run's callbacks: counts environment steps (``num_timesteps`` is agent steps)."""
+
+    def __init__(self, spec: RunSpec, config: ScenarioConfig):
         super().__init__()
-        self.spec, self.config, self.curve_path, self.bar = spec, config, curve_path, bar
-        self.n_uavs = config.n_uavs
-        self.listeners = list(listeners)
-        self.eval_seeds = [EVAL_SEED_BASE + k for k in range(spec.eval_episodes)]
-        self.next_eval = (start_steps // spec.eval_every + 1) * spec.eval_every
-        self.next_ckpt = (start_steps // spec.checkpoint_every + 1) * spec.checkpoint_every
+        self.spec, self.config, self.n_uavs = spec, config, config.n_uavs
+
+    @property
+    def env_steps(self) -> int:
+        return self.num_timesteps // self.n_uavs
+
+
+class ProgressCallback(_EnvStepCallback):
+    """A tqdm bar in environment steps, and the NaN guard: after each update and before the next
+    forward pass (a NaN policy would crash it), a non-finite loss raises ``FloatingPointError``."""
+
+    def __init__(self, spec: RunSpec, config: ScenarioConfig, bar=None):
+        super().__init__(spec, config)
+        self.bar = bar
+
+    def _on_step(self) -> bool:
+        if self.bar is not None:
+            self.bar.n = min(self.env_steps, self.spec.timesteps)
+            self.bar.set_postfix(agent_steps=self.num_timesteps, refresh=False)
+            self.bar.refresh()
+        return True
+
+    def _on_rollout_start(self) -> None:
+        loss = self.model.logger.name_to_value.get("train/loss")
+        if loss is not None and not math.isfinite(loss):
+            raise FloatingPointError(f"training loss became {loss} at {self.env_steps} env steps")
+
+
+class RolloutCurveCallback(_EnvStepCallback):
+    """Learning-curve rows of the training rollouts themselves (source ``rollout``): per-UAV return
+    and the rates of the episodes the learner just collected (sampled actions), and the policy's
+    entropy in the update before them (``-train/entropy_loss``)."""
+
+    def __init__(self, spec: RunSpec, config: ScenarioConfig, curve_path: Path):
+        super().__init__(spec, config)
+        self.curve_path = curve_path
         self.started = time.perf_counter()
         self._episodes: list[dict[str, float]] = []
 
     def _on_step(self) -> bool:
-        env_steps = self.num_timesteps // self.n_uavs
-        if self.bar is not None:
-            self.bar.n = min(env_steps, self.spec.timesteps)
-            self.bar.set_postfix(agent_steps=self.num_timesteps, refresh=False)
-            self.bar.refresh()
         for info in self.locals.get("infos", ()):
             m = info.get("episode_metrics")
             if m is not None:
                 self._episodes.append(m)
-        if env_steps >= self.next_eval:
-            self.next_eval += self.spec.eval_every
-            self.evaluate(env_steps)
-        if env_steps >= self.next_ckpt:
-            self.next_ckpt += self.spec.checkpoint_every
-            save_checkpoint(self.model, self.spec.directory / "checkpoints", env_steps)
         return True
-
-    def _on_rollout_start(self) -> None:
-        # After each update and before the next forward pass (a NaN policy would crash it).
-        loss = self.model.logger.name_to_value.get("train/loss")
-        if loss is not None and not math.isfinite(loss):
-            raise FloatingPointError(f"training loss became {loss} at {self.num_timesteps // self.n_uavs} env steps")
 
     def _on_rollout_end(self) -> None:
         if not self._episodes:
             return
         episodes, self._episodes = self._episodes, []
-        env_steps = self.num_timesteps // self.n_uavs
         entropy_loss = self.model.logger.name_to_value.get("train/entropy_loss")
-        row = {"env_steps": env_steps, "agent_steps": self.num_timesteps, "source": "rollout",
+        row = {"env_steps": self.env_steps, "agent_steps": self.num_timesteps, "source": "rollout",
                "action_mode": "sample", "episodes": len(episodes) // self.n_uavs,
                "entropy": float("nan") if entropy_loss is None else -float(entropy_loss),
                "wall_seconds": time.perf_counter() - self.started}
-        for key in ("episode_reward", "observation_rate", "exploration_rate"):
+        for key in ("mean_uav_return", "observation_rate", "exploration_rate"):
             row[key] = _mean([e[key] for e in episodes])
         append_curve(self.curve_path, row)
 
-    def evaluate(self, env_steps: int) -> dict[str, dict[str, float]]:
+
+class EvaluationCallback(_EnvStepCallback):
+    """Every ``eval_every`` environment steps: the policy on fixed seeds (``EVAL_SEED_BASE + k``) in
+    each action mode, one learning-curve row per mode (source ``eval``). Subclasses react in
+    ``on_evaluation`` and return False to stop training (``tuning.study.TrialEvalCallback``)."""
+
+    def __init__(self, spec: RunSpec, config: ScenarioConfig, curve_path: Path, start_steps: int = 0):
+        super().__init__(spec, config)
+        self.curve_path = curve_path
+        self.eval_seeds = [EVAL_SEED_BASE + k for k in range(spec.eval_episodes)]
+        self.next_eval = (start_steps // spec.eval_every + 1) * spec.eval_every
+        self.started = time.perf_counter()
+        self.last: tuple[int, dict[str, dict[str, float]]] | None = None
+
+    def _on_step(self) -> bool:
+        if self.env_steps >= self.next_eval:
+            self.next_eval += self.spec.eval_every
+            return self.evaluate(self.env_steps)
+        return True
+
+    def evaluate(self, env_steps: int) -> bool:
         predictor = policy_predictor(self.model, self.spec.algo, self.config.obs_size)
         results = {}
         for mode in self.spec.eval_modes:
@@ -291,9 +320,27 @@ class RunCallback(BaseCallback):
                 "env_steps": env_steps, "agent_steps": env_steps * self.n_uavs, "source": "eval",
                 "action_mode": mode, "episodes": len(self.eval_seeds), "entropy": float("nan"),
                 "wall_seconds": time.perf_counter() - self.started, **m})
-        for listener in self.listeners:
-            listener(env_steps, results)
-        return results
+        self.last = (env_steps, results)
+        return self.on_evaluation(env_steps, results)
+
+    def on_evaluation(self, env_steps: int, results: dict[str, dict[str, float]]) -> bool:
+        """Called after every evaluation; return False to stop training."""
+        return True
+
+
+class CheckpointCallback(_EnvStepCallback):
+    """Model and reward normaliser every ``checkpoint_every`` environment steps (``save_checkpoint``;
+    SB3's own ``CheckpointCallback`` counts agent steps per call and writes in place)."""
+
+    def __init__(self, spec: RunSpec, config: ScenarioConfig, start_steps: int = 0):
+        super().__init__(spec, config)
+        self.next_ckpt = (start_steps // spec.checkpoint_every + 1) * spec.checkpoint_every
+
+    def _on_step(self) -> bool:
+        if self.env_steps >= self.next_ckpt:
+            self.next_ckpt += self.spec.checkpoint_every
+            save_checkpoint(self.model, self.spec.directory / "checkpoints", self.env_steps)
+        return True
 
 
 def append_curve(path: Path, row: dict[str, Any]) -> None:
@@ -365,12 +412,18 @@ def _load_checkpoint(run_dir: Path, algo: str, venv, normalize: bool, device: st
 
 
 def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, progress: bool = True,
-          on_evaluation: Callable[[int, dict], None] | None = None, threads: int | None = 1):
+          threads: int | None = 1, evaluation_class: type[EvaluationCallback] = EvaluationCallback,
+          evaluation_kwargs: dict[str, Any] | None = None, callbacks: Sequence[BaseCallback] = ()):
     """Train one run; returns the final evaluation ``{action_mode: metrics}``
     (``final_eval_episodes`` episodes on fixed seeds in each mode).
 
-    ``threads``: torch / BLAS threads of this process (default 1; ``None`` leaves them as they are).
+    The run's callbacks (progress and NaN guard, rollout curve, periodic evaluation, checkpoints,
+    then ``callbacks``) are composed with SB3's ``CallbackList``; ``evaluation_class`` (with
+    ``evaluation_kwargs``) may replace the evaluation, e.g. by the tuner's pruning one. A callback
+    that stops training early raises ``TrainingStopped``. ``threads``: torch / BLAS threads of this
+    process (default 1; ``None`` leaves them as they are).
     """
+    from stable_baselines3.common.callbacks import CallbackList
     from tqdm import tqdm
 
     if threads is not None:
@@ -415,21 +468,25 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
 
     bar = tqdm(total=spec.timesteps, initial=start_steps, desc=f"{spec.algo} seed {spec.seed}", unit="env step",
                disable=not progress)
-    callback = RunCallback(spec, config, start_steps, curve_path, bar,
-                                 listeners=[on_evaluation] if on_evaluation else [])
+    evaluation = evaluation_class(spec, config, curve_path, start_steps, **(evaluation_kwargs or {}))
+    callback = CallbackList([ProgressCallback(spec, config, bar), RolloutCurveCallback(spec, config, curve_path),
+                             evaluation, CheckpointCallback(spec, config, start_steps), *callbacks])
     # Whole rollouts: SB3 stops after the rollout that reaches the budget; ask for exactly that.
     per_rollout = params.n_envs * params.n_steps
     target = -(-spec.timesteps // per_rollout) * per_rollout
     remaining = max(target - start_steps, 0) * n_uavs
     try:
         if start_steps == 0:
-            callback.init_callback(model)
-            callback.evaluate(0)
+            evaluation.init_callback(model)
+            evaluation.evaluate(0)
         if remaining:
             model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=start_steps == 0,
                         progress_bar=False)
     finally:
         bar.close()
+    if model.num_timesteps // n_uavs < target:
+        venv.close()
+        raise TrainingStopped(f"{run_dir.name}: stopped by a callback at {model.num_timesteps // n_uavs} env steps")
     final = final_evaluation(model, spec.algo, config, spec.final_eval_episodes, spec.eval_modes)
     tmp = run_dir / ".model.tmp.zip"
     model.save(tmp)
@@ -543,7 +600,7 @@ def _train(args) -> None:
                    checkpoint_every=args.checkpoint_every, device=args.device)
     final = train(spec, resume=args.resume, threads=args.threads)
     for mode, m in final.items():
-        print(f"{spec.directory} [{mode}]: episode reward per UAV {m['episode_reward']:.1f}, observation rate "
+        print(f"{spec.directory} [{mode}]: episode reward per UAV {m['mean_uav_return']:.1f}, observation rate "
               f"{m['observation_rate']:.3f}, exploration rate {m['exploration_rate']:.3f} "
               f"({spec.final_eval_episodes} episodes)")
     if args.ship:

@@ -61,18 +61,25 @@ def _fully_connected(n_in: int, width: int, layers: int) -> nn.Sequential:
 
 
 class StateCNN(BaseFeaturesExtractor):
-    """Reads ``obs["state"]`` (4, W, H): the centralised critic's input (strided 3x3
-    convolutions, adaptive pooling to ``pooled`` x ``pooled``, ``fc_layers`` fully connected)."""
+    """Reads ``obs["state"]`` (4, W, H): the centralised critic's input (two strided 3x3
+    convolutions, average pooling to ``pooled`` x ``pooled`` where the map is larger than that,
+    ``fc_layers`` fully connected).
+
+    On the 20x20 training grid the convolutions already give 5x5, so no pooling layer is built
+    (an adaptive pool to its own input size is an identity that still cost a third of the
+    critic's time); on larger grids the pooling keeps the critic's size fixed.
+    """
 
     def __init__(self, observation_space: spaces.Dict, features_dim: int = 128, channels: int = 8,
-                 pooled: int = 5, fc_layers: int = 1):
+                 pooled: int = 5, fc_layers: int = 1, pool_always: bool = False):
         super().__init__(observation_space, features_dim)
-        c = observation_space["state"].shape[0]
-        self.cnn = nn.Sequential(
-            nn.Conv2d(c, channels, 3, stride=2, padding=1), nn.ReLU(),
-            nn.Conv2d(channels, 2 * channels, 3, stride=2, padding=1), nn.ReLU(),
-            nn.AdaptiveAvgPool2d(pooled), nn.Flatten(),
-        )
+        c, w, h = observation_space["state"].shape
+        convs = [nn.Conv2d(c, channels, 3, stride=2, padding=1), nn.ReLU(),
+                 nn.Conv2d(channels, 2 * channels, 3, stride=2, padding=1), nn.ReLU()]
+        with th.no_grad():
+            size = tuple(nn.Sequential(*convs)(th.zeros(1, c, w, h)).shape[-2:])
+        pool = [nn.AdaptiveAvgPool2d(pooled)] if pool_always or size != (pooled, pooled) else []
+        self.cnn = nn.Sequential(*convs, *pool, nn.Flatten())
         self.linear = _fully_connected(2 * channels * pooled * pooled, features_dim, fc_layers)
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
@@ -177,8 +184,10 @@ class PolicyPredictor:
     runs on any scenario with the training ``obs_size`` (the paper's transfer test).
     """
 
-    def __init__(self, policy, method: str, recurrent: bool, obs_size: int, info: dict | None = None):
-        self.policy = policy
+    def __init__(self, policy, method: str, recurrent: bool, obs_size: int, info: dict | None = None,
+                 device: str = "cpu"):
+        self.device = resolve_device(device)
+        self.policy = policy.to(self.device)
         self.method = method
         self.recurrent = recurrent
         self.obs_size = obs_size
@@ -190,7 +199,7 @@ class PolicyPredictor:
             return None
         lstm = self.policy.lstm_actor
         shape = (lstm.num_layers, rows, lstm.hidden_size)
-        return th.zeros(shape), th.zeros(shape)
+        return th.zeros(shape, device=self.device), th.zeros(shape, device=self.device)
 
     def action_probabilities(self, observations, masks, state=None, episode_start=None):
         """``(rows, 9)`` action probabilities (unavailable actions 0) and the next recurrent state."""
@@ -199,19 +208,31 @@ class PolicyPredictor:
         if observations.shape[-2:] != (self.obs_size, self.obs_size):
             raise ValueError(f"{self.method} was trained on {self.obs_size}x{self.obs_size} windows, "
                              f"got {observations.shape[-2]}x{observations.shape[-1]}")
-        obs = {"obs": th.as_tensor(observations, dtype=th.float32),
-               "action_mask": th.as_tensor(np.asarray(masks, dtype=np.float32))}
+        obs = {"obs": th.as_tensor(observations, dtype=th.float32, device=self.device),
+               "action_mask": th.as_tensor(np.asarray(masks, dtype=np.float32), device=self.device)}
         with th.no_grad():
             if self.recurrent:
                 rows = len(observations)
                 if state is None:
                     state = self.initial_state(rows)
-                starts = th.as_tensor(np.ones(rows) if episode_start is None else episode_start, dtype=th.float32)
+                starts = th.as_tensor(np.ones(rows) if episode_start is None else episode_start, dtype=th.float32,
+                                      device=self.device)
                 dist, state = self.policy.get_distribution(obs, state, starts)
             else:
                 dist = self.policy.get_distribution(obs)
-            probs = dist.distribution.probs.numpy().astype(np.float64)
+            probs = dist.distribution.probs.cpu().numpy().astype(np.float64)
         return probs, state
+
+
+def resolve_device(device: str | th.device = "cpu") -> th.device:
+    """``auto`` (CUDA when torch sees it, else CPU), ``cpu`` or ``cuda`` (or a ``torch.device``)."""
+    if isinstance(device, th.device):
+        return device
+    if device not in ("auto", "cpu", "cuda"):
+        raise ValueError(f"device must be auto, cpu or cuda, got {device!r}")
+    if device == "cuda" and not th.cuda.is_available():
+        raise ValueError("device cuda asked for, but torch sees no CUDA device")
+    return th.device("cuda" if device == "auto" and th.cuda.is_available() else ("cpu" if device == "auto" else device))
 
 
 def export_policy(policy, path, meta: dict) -> tuple[Any, Any]:
@@ -245,7 +266,7 @@ def export_policy(policy, path, meta: dict) -> tuple[Any, Any]:
     return pt, js
 
 
-def load_policy(path, expect_method: str | None = None, params_class=None) -> PolicyPredictor:
+def load_policy(path, expect_method: str | None = None, params_class=None, device: str = "cpu") -> PolicyPredictor:
     """A shipped policy (``.json`` + ``.pt``) as a ``PolicyPredictor``, checked before use.
 
     Raises ``ValueError`` naming the file and what is wrong: not a policy file, another method than
@@ -300,7 +321,7 @@ def load_policy(path, expect_method: str | None = None, params_class=None) -> Po
         raise ValueError(f"{pt}: weights do not fit the {spec.name} policy (missing {missing[:3]}, "
                          f"unexpected {unexpected[:3]})")
     policy.set_training_mode(False)
-    return PolicyPredictor(policy, info.get("name", method), spec.recurrent, obs_size, info)
+    return PolicyPredictor(policy, info.get("name", method), spec.recurrent, obs_size, info, device=device)
 
 
 def load_sb3_policy(path, method: str, device: str = "cpu") -> PolicyPredictor:
@@ -320,7 +341,7 @@ def load_sb3_policy(path, method: str, device: str = "cpu") -> PolicyPredictor:
     if not path.is_file() or path.stat().st_size == 0:
         raise ValueError(f"{path} is not a model file")
     try:
-        model = spec.algorithm_class().load(path, device=device)
+        model = spec.algorithm_class().load(path, device=resolve_device(device))
     except Exception as exc:  # zipfile / pickle / SB3 errors: a damaged file or another algorithm
         raise ValueError(f"cannot load {path} as a {method} model ({spec.algorithm_class().__name__}): "
                          f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
@@ -335,4 +356,4 @@ def load_sb3_policy(path, method: str, device: str = "cpu") -> PolicyPredictor:
     if not isinstance(model.policy, spec.policy_class()):
         raise ValueError(f"{path} holds a {type(model.policy).__name__}, not a {method} policy")
     obs_size = int(space["obs"].shape[-1])
-    return PolicyPredictor(model.policy, method, spec.recurrent, obs_size, {"model": str(path)})
+    return PolicyPredictor(model.policy, method, spec.recurrent, obs_size, {"model": str(path)}, device=device)

@@ -14,6 +14,18 @@ from typing import Sequence
 import numpy as np
 
 
+def team_maps(world, agent: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(P, E / t)`` maps ``(W, H)``: one UAV's own (``agent``), or the team view: per cell the
+    belief of the UAV that sensed it most recently, and the max over UAVs of ``E / t``."""
+    t = max(world.t, 1)
+    prob = world.probability()
+    status = world.search_status / float(t)
+    if agent is None:
+        latest = np.argmax(world.search_status, axis=0)[None]
+        return np.take_along_axis(prob, latest, 0)[0], status.max(axis=0)
+    return prob[agent], status[agent]
+
+
 class Renderer:
     def __init__(self, env):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -41,17 +53,8 @@ class Renderer:
         self._window = None
 
     def _maps(self) -> tuple[np.ndarray, np.ndarray]:
-        world = self.env.world
-        t = max(world.t, 1)
-        prob = world.probability()
-        status = world.search_status / float(t)
         agent = self.env.render_agent
-        if agent is None:
-            # Team view: per cell, the belief of the UAV that sensed it most recently.
-            latest = np.argmax(world.search_status, axis=0)[None]
-            return np.take_along_axis(prob, latest, 0)[0], status.max(axis=0)
-        i = self.env.agent_name_mapping[agent]
-        return prob[i], status[i]
+        return team_maps(self.env.world, None if agent is None else self.env.agent_name_mapping[agent])
 
     def draw(self) -> np.ndarray:
         from matplotlib.patches import Circle

@@ -86,7 +86,7 @@ class TrainingEnv(ParallelEnv):
             m = self.env.metrics()
             for i, agent in enumerate(self.possible_agents):
                 infos[agent]["episode_metrics"] = {
-                    "episode_reward": float(self._returns[i]),  # this UAV's undiscounted return
+                    "mean_uav_return": float(self._returns[i]),  # this UAV's undiscounted return
                     "observation_rate": m["observation_rate"],
                     "exploration_rate": m["exploration_rate"],
                 }

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uav_marl import belief
+from uav_marl import belief, metrics, rewards
 from uav_marl.config import ScenarioConfig
 
 #: Action -> (dx, dy). 0 = stay, then the eight neighbours clockwise from north (+y).
@@ -215,41 +215,37 @@ class World:
         self.target_positions = np.minimum(new, np.nextafter(size, 0.0))
 
     def step(self, actions: np.ndarray) -> None:
-        """Advance one step with ``actions`` (int array ``(n_uavs,)``, values checked in 0..8)."""
-        c = self.config
-        n, w, h = c.n_uavs, c.width, c.height
-        timings = self.timings
-        if timings is not None:
-            tic = [time.perf_counter()]
+        """Advance one step with ``actions`` (int array ``(n_uavs,)`` in 0..8), in SPEC.md's order."""
+        parts = (("motion", self._move, (actions,)), ("sensing+detections", self._sense, ()),
+                 ("belief update+fusion", self._update_maps, ()), ("metrics+rewards", self._score, ()))
+        for name, part, args in parts:
+            start = time.perf_counter() if self.timings is not None else 0.0
+            part(*args)
+            if self.timings is not None:  # benchmarks/bench_env.py asks for the split
+                self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - start
 
-            def lap(part: str) -> None:
-                now = time.perf_counter()
-                timings[part] = timings.get(part, 0.0) + now - tic[0]
-                tic[0] = now
-
-        # 1. Motion: an unavailable (off-grid) action leaves the UAV where it is.
+    def _move(self, actions: np.ndarray) -> None:
+        """1. UAVs (an unavailable, off-grid action leaves the UAV where it is) and targets."""
         allowed = self.masks[self._uav_index, actions].astype(bool)
         self.uav_positions = self.uav_positions + MOVES[actions] * allowed[:, None]
         self._move_targets()
         self.t += 1
-        t = self.t
-        if timings is not None:
-            lap("motion")
 
-        # 2. Sensing areas S_i,t and neighbours N_i,t from the new positions. Discs are written
-        # into maps padded by the disc radius, so no bounds test is needed; the interior view is
-        # the grid.
+    def _sense(self) -> None:
+        """2-3. Sensing areas ``S_i,t`` and neighbours ``N_i,t`` from the new positions, then the
+        detections: ``Z ~ Bernoulli(P_D)`` on target cells, ``Bernoulli(P_F)`` elsewhere, drawn for
+        every disc cell on or off the grid (so the sensor stream does not depend on positions).
+        Discs are written into maps padded by the disc radius: no bounds test is needed."""
+        c = self.config
+        n, w, h = c.n_uavs, c.width, c.height
         pad, (wp, hp) = self._pad, self._padded_shape
         cells = (self.uav_positions + pad)[:, None, :] + self.offsets[None]  # (n, K, 2), padded
         cx, cy = cells[..., 0], cells[..., 1]
         sensed_padded = np.zeros((n, wp, hp), dtype=bool)
         sensed_padded[self._disc_rows, cx, cy] = True
-        sensed = sensed_padded[:, pad : pad + w, pad : pad + h]
-        uav_uav = pairwise_distance(self.uav_positions, self.uav_positions)
-        self.adjacency = self._neighbours(uav_uav)
-
-        # 3. Detections: Z ~ Bernoulli(P_D) on target cells, Bernoulli(P_F) elsewhere (drawn for
-        # every disc cell, on or off the grid, so the sensor stream does not depend on positions).
+        self._sensed = sensed_padded[:, pad : pad + w, pad : pad + h]
+        self._uav_uav = pairwise_distance(self.uav_positions, self.uav_positions)
+        self.adjacency = self._neighbours(self._uav_uav)
         target_cells = self.target_cells
         occupied = np.zeros((wp, hp), dtype=bool)
         occupied[target_cells[:, 0] + pad, target_cells[:, 1] + pad] = True
@@ -257,36 +253,31 @@ class World:
         hit = noise < np.where(occupied[cx, cy], c.p_detect, c.p_false_alarm)
         detections_padded = np.zeros((n, wp, hp), dtype=bool)
         detections_padded[self._disc_rows[hit], cx[hit], cy[hit]] = True
-        detections = detections_padded[:, pad : pad + w, pad : pad + h]
-        if timings is not None:
-            lap("sensing+detections")
+        self._detections = detections_padded[:, pad : pad + w, pad : pad + h]
 
-        # 4. Information update and fusion.
-        increments = belief.log_odds_increment(detections, sensed, c.p_detect, c.p_false_alarm)
+    def _update_maps(self) -> None:
+        """4. Section 4's update and fusion (``uav_marl.belief``), and the global coverage ``F``."""
+        c, t, sensed = self.config, self.t, self._sensed
+        increments = belief.log_odds_increment(self._detections, sensed, c.p_detect, c.p_false_alarm)
         fused = belief.fuse_log_odds(self.log_odds, increments, self.adjacency, c.decay)
         self.log_odds = np.minimum(np.maximum(fused, -belief.Q_MAX, out=fused), belief.Q_MAX, out=fused)
         self.search_status = belief.fuse_search_status(self.search_status, sensed, self.adjacency, t)
         self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self.adjacency, self.shape)
         self.coverage[sensed.any(axis=0)] = t
-        if timings is not None:
-            lap("belief update+fusion")
 
-        # 5. Metrics and rewards.
-        rs = c.sensing_radius
-        uav_target = pairwise_distance(self.uav_positions, target_cells)  # (n, V)
-        in_range = uav_target <= rs + 1e-9
-        self.target_observed_steps += in_range.any(axis=0)
-        track = c.w_track * np.where(in_range, 1.0 + (rs - uav_target) / rs, 0.0).sum(axis=1)
-        exploration = self.search_status.reshape(n, -1).sum(axis=1) / float(t * w * h)
-        explore = c.w_explore * (exploration - self.local_exploration)
+    def _score(self) -> None:
+        """5. Metrics (7) (``uav_marl.metrics``) and rewards (35)-(38) (``uav_marl.rewards``)."""
+        c = self.config
+        uav_target = pairwise_distance(self.uav_positions, self.target_cells)  # (n, V)
+        self.target_observed_steps += metrics.observed_targets(uav_target, c.sensing_radius)
+        track = rewards.tracking_reward(uav_target, c.sensing_radius, c.w_track)
+        exploration = rewards.local_exploration(self.search_status, self.t)
+        explore = rewards.exploration_reward(exploration, self.local_exploration, c.w_explore)
         self.local_exploration = exploration
-        close = (uav_uav <= 2 * rs + 1e-9) & ~self._eye
-        overlap = c.w_overlap * np.where(close, np.exp((2 * rs - uav_uav) / (2 * rs)), 0.0).sum(axis=1)
+        overlap = rewards.overlap_penalty(self._uav_uav, c.sensing_radius, c.w_overlap)
         self.reward_parts = (track, explore, overlap)
         self.rewards = track + explore - overlap
         self.masks = self._mask_table[self.uav_positions[:, 0], self.uav_positions[:, 1]]
-        if timings is not None:
-            lap("metrics+rewards")
 
     # ------------------------------------------------------------------ views
     def observations(self) -> np.ndarray:
@@ -340,7 +331,7 @@ class World:
 
     # ------------------------------------------------------------------ metrics
     def target_observation_rates(self) -> np.ndarray:
-        return self.target_observed_steps / float(max(self.t, 1))
+        return metrics.target_observation_rates(self.target_observed_steps, self.t)
 
     def observation_rate(self) -> float:
         """``alpha-bar`` (7)-(8) over the ``t`` steps taken."""
@@ -348,14 +339,8 @@ class World:
 
     def exploration_rate(self) -> float:
         """``beta`` (9) with ``t`` in place of ``T``."""
-        return float(self.coverage.sum() / (max(self.t, 1) * self.config.n_cells))
+        return metrics.exploration_rate(self.coverage, self.t)
 
     def metrics(self) -> dict:
         """Observation rate, exploration rate, per-target rates and their std, over the steps taken."""
-        rates = self.target_observation_rates()
-        return {
-            "observation_rate": float(rates.mean()),
-            "exploration_rate": self.exploration_rate(),
-            "target_observation_rates": rates.copy(),
-            "observation_rate_std": float(rates.std()),
-        }
+        return metrics.episode_metrics(self.target_observed_steps, self.coverage, self.t)

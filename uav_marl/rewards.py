@@ -1,0 +1,37 @@
+"""Section 5.3's reward, one pure function per term, all UAVs at once (``shared/SPEC.md``).
+
+``r_i,t = r1 + r2 - r3``; distances are Euclidean in cells, compared with a tolerance of 1e-9.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Tolerance of the distance comparisons (cells).
+EPS = 1e-9
+
+
+def tracking_reward(uav_target: np.ndarray, sensing_radius: float, weight: float) -> np.ndarray:
+    """(35) ``r1_i = w1 * sum_{k: d_ik <= R_s} (1 + (R_s - d_ik) / R_s)``; ``uav_target`` is ``(n, V)``."""
+    rs = sensing_radius
+    in_range = uav_target <= rs + EPS
+    return weight * np.where(in_range, 1.0 + (rs - uav_target) / rs, 0.0).sum(axis=1)
+
+
+def local_exploration(search_status: np.ndarray, t: int) -> np.ndarray:
+    """(37) ``beta_i,t = sum E_i,t / (t * L_x * L_y)`` for each UAV; ``search_status`` is ``(n, W, H)``."""
+    n, w, h = search_status.shape
+    return search_status.reshape(n, -1).sum(axis=1) / float(t * w * h)
+
+
+def exploration_reward(beta: np.ndarray, beta_before: np.ndarray, weight: float) -> np.ndarray:
+    """(36) ``r2_i = w2 * (beta_i,t - beta_i,t-1)``."""
+    return weight * (beta - beta_before)
+
+
+def overlap_penalty(uav_uav: np.ndarray, sensing_radius: float, weight: float) -> np.ndarray:
+    """(38) ``r3_i = w3 * sum_{j != i: d_ij <= 2 R_s} exp((2 R_s - d_ij) / (2 R_s))`` (a penalty);
+    ``uav_uav`` is the ``(n, n)`` distance matrix. A UAV in the same cell counts with ``e^1``."""
+    two_rs = 2 * sensing_radius
+    close = (uav_uav <= two_rs + EPS) & ~np.eye(len(uav_uav), dtype=bool)
+    return weight * np.where(close, np.exp((two_rs - uav_uav) / two_rs), 0.0).sum(axis=1)
