@@ -32,6 +32,19 @@ def run_cli(*args, cwd):
     (["render", "--policy", "aco", "--out", "x.png"], "--out must name a .gif file"),
     (["train", "--algo", "ippo", "--seed", "-1", "--out", "runs"], "seed must be an integer >= 0"),
     (["train", "--algo", "ippo", "--eval-every", "0", "--out", "runs"], "eval-every must be an integer >= 1"),
+    (["train", "--algo", "ippo", "--checkpoint-every", "0", "--out", "runs"], "checkpoint-every must be an integer"),
+    (["train", "--algo", "ippo", "--eval-episodes", "0", "--out", "runs"], "eval-episodes must be an integer >= 1"),
+    (["train", "--algo", "ippo", "--threads", "0", "--out", "runs"], "threads must be an integer >= 1"),
+    (["tune", "--method", "aco", "--eval-every", "0"], "--eval-every must be >= 1"),
+    (["tune", "--method", "ippo", "--timesteps", "0"], "--timesteps must be >= 1"),
+    (["tune", "--method", "aco", "--heldout", "-2"], "--heldout must be >= 0"),
+    (["tune", "--method", "aco", "--heartbeat", "0"], "--heartbeat must be >= 1"),
+    (["tune", "--method", "aco", "--storage", "sqlite:///"], "--storage must be an Optuna/SQLAlchemy URL"),
+    (["tune", "--method", "aco", "--storage", "garbage"], "got 'garbage'"),
+    (["evaluate", "--method", "aco", "--params", "/nonexistent.json", "--out", "x.csv"], "cannot read parameter file"),
+    (["benchmark", "--methods", "aco", "--scales", "20x20", "--uavs", "2", "--episodes", "1", "--out-dir",
+      "/proc/no/such"], "cannot write"),
+    (["experiment", "fig6", "--methods", "aco", "--radii", "0", "--out", "f6"], "sensing_radius must be in"),
 ])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, needle):
     result = run_cli(*args, cwd=tmp_path)
@@ -58,6 +71,33 @@ def test_render_gif_is_the_episode_of_the_csv_row(tmp_path, monkeypatch, capsys)
     assert f"return per UAV {row.mean_uav_return:.4f}" in printed
     with Image.open(tmp_path / "ep.gif") as im:
         assert im.n_frames == row.steps + 1
+
+
+@pytest.mark.parametrize("content,needle", [
+    ('{"aco": {"alpha": NaN}}', "alpha must be a finite number"),
+    ('{"aco": {"rho": "abc"}}', "rho must be a finite number"),
+    ('{"greedy": {"w_track": 1.0}}', "none of ['aco']"),
+    ("[1, 2]", "expected {method: {param: value}}"),
+])
+def test_bad_parameter_files(tmp_path, content, needle):
+    (tmp_path / "p.json").write_text(content)
+    result = run_cli("evaluate", "--method", "aco", "--params", "p.json", "--out", "x.csv", cwd=tmp_path)
+    assert result.returncode == 2 and needle in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.json"]
+
+
+def test_an_output_that_is_a_directory_is_refused_and_kept(tmp_path):
+    (tmp_path / "out").mkdir()
+    result = run_cli("evaluate", "--method", "aco", "--episodes", "1", "--out", "out", cwd=tmp_path)
+    assert result.returncode == 2 and "is a directory" in result.stderr
+    assert list((tmp_path / "out").iterdir()) == []
+
+
+def test_version_and_bare_command(tmp_path):
+    result = run_cli("--version", cwd=tmp_path)
+    assert result.returncode == 0 and result.stdout.startswith("uav-marl ")
+    result = run_cli(cwd=tmp_path)
+    assert result.returncode == 2 and "COMMAND" in result.stderr and "benchmark" in result.stderr
 
 
 def test_evaluate_writes_rows(tmp_path, monkeypatch):

@@ -47,11 +47,14 @@ from uav_marl.evaluation import (
 )
 from uav_marl.learning import EvaluationCallback, RunSpec, TrainingStopped, train
 from uav_marl.rollout import ACTION_MODES
+from uav_marl.threads import worker_initializer
 
 # Heartbeat retries and fail_stale_trials are stable in practice but flagged experimental.
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
 
 METRICS = ("observation_rate", "exploration_rate", "mean_uav_return", "sum")
+OBJECTIVE_LABELS = {"observation_rate": "average observation rate", "exploration_rate": "average exploration rate",
+                    "mean_uav_return": "episode reward per UAV", "sum": "observation + exploration rate"}
 DEFAULT_DIR = Path("runs/tuning")
 DEFAULT_STORAGE = f"sqlite:///{DEFAULT_DIR / 'studies.db'}"
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
@@ -62,6 +65,13 @@ class SurplusTrial(Exception):
 
 
 # ---------------------------------------------------------------------------------- storage
+def _looks_like_url(url: str) -> bool:
+    scheme, sep, rest = url.partition("://")
+    if not sep or not scheme or not rest:
+        return False
+    return not (scheme.startswith("sqlite") and rest in ("/", ""))  # sqlite:/// names no file
+
+
 def resolve_storage_url(url: str | None) -> str:
     url = url or os.environ.get("UAV_MARL_STORAGE") or DEFAULT_STORAGE
     if url.startswith("sqlite:///"):
@@ -303,11 +313,11 @@ def export(study: optuna.Study, method: str, metric: str, pareto: bool, out_dir:
               "metrics": {k: best.user_attrs.get(k)
                           for k in ("observation_rate", "exploration_rate", "mean_uav_return")}}
     write_atomic(out_dir / "best_params.json", json.dumps(result, indent=2))
-    _plots(study, pareto, out_dir)
+    _plots(study, pareto, out_dir, metric)
     return result
 
 
-def _plots(study: optuna.Study, pareto: bool, out_dir: Path) -> None:
+def _plots(study: optuna.Study, pareto: bool, out_dir: Path, metric: str = "sum") -> None:
     import warnings
 
     import matplotlib
@@ -318,7 +328,7 @@ def _plots(study: optuna.Study, pareto: bool, out_dir: Path) -> None:
 
     plots = {"history.png": lambda: ovm.plot_optimization_history(
         study, target=(lambda t: t.values[0]) if pareto else None,
-        target_name="observation rate" if pareto else "objective")}
+        target_name="observation rate" if pareto else OBJECTIVE_LABELS[metric])}
     if pareto:
         plots["pareto_front.png"] = lambda: ovm.plot_pareto_front(
             study, target_names=["observation rate", "exploration rate"])
@@ -344,8 +354,18 @@ def _plots(study: optuna.Study, pareto: bool, out_dir: Path) -> None:
 
 # ---------------------------------------------------------------------------------- command
 def _tune(args) -> None:
-    if args.trials < 1 or args.jobs < 1 or args.episodes < 1 or any(u < 1 for u in args.uavs):
-        raise UsageError("--trials, --jobs, --episodes and every --uavs must be >= 1")
+    for flag, value in (("--trials", args.trials), ("--jobs", args.jobs), ("--episodes", args.episodes),
+                        ("--timesteps", args.timesteps), ("--eval-every", args.eval_every),
+                        ("--heartbeat", args.heartbeat)):
+        if value < 1:
+            raise UsageError(f"{flag} must be >= 1, got {value}")
+    if any(u < 1 for u in args.uavs):
+        raise UsageError(f"--uavs must all be >= 1, got {args.uavs}")
+    if args.heldout < 0:
+        raise UsageError(f"--heldout must be >= 0 (episodes per UAV count; 0 = no held-out check), got {args.heldout}")
+    if args.storage is not None and not _looks_like_url(args.storage):
+        raise UsageError(f"--storage must be an Optuna/SQLAlchemy URL such as sqlite:///runs/tuning/studies.db "
+                         f"or postgresql://user@host/db, got {args.storage!r}")
     if args.heldout and registry.get(args.method).learned:
         raise UsageError("--heldout compares parameter sets of a heuristic; for a learned method train the "
                          "best parameters with 'uav-marl train --params best_params.json' and evaluate them")
@@ -361,13 +381,15 @@ def _tune(args) -> None:
     if args.jobs == 1:
         worker(url, name, objective, args.heartbeat, show_progress=True)
     else:
-        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        with ProcessPoolExecutor(max_workers=args.jobs, initializer=worker_initializer) as pool:
             futures = [pool.submit(_worker_process, (url, name, objective, args.heartbeat, i == 0))
                        for i in range(args.jobs)]
             for f in futures:
                 f.result()
     result = export(study, args.method, args.metric, args.pareto, out_dir)
-    print(f"best trial {result['trial']}: {result['metric']} = {result['value']}; "
+    shown = ", ".join(f"{v:.4f}" for v in result["value"]) if isinstance(result["value"], list) \
+        else f"{result['value']:.4f}"
+    print(f"best trial {result['trial']}: {result['metric']} = {shown}; "
           f"params {json.dumps(result['params'])}")
     print(f"wrote {out_dir / 'trials.csv'}, {out_dir / 'best_params.json'} and plots")
     if args.heldout:
@@ -407,7 +429,10 @@ def heldout_comparison(method: str, params: dict[str, Any], scenario: str, uavs:
 
 
 def add_commands(sub) -> None:
-    t = sub.add_parser("tune", help="Optuna tuning of any method through the evaluation harness")
+    t = sub.add_parser("tune", help="Optuna tuning of any method through the evaluation harness",
+                       description="Optuna study of one method's parameters, evaluated by the harness; "
+                                   "reruns continue the study.",
+                       epilog="example: uav-marl tune --method aco --trials 50 --jobs 2 --heldout 20")
     t.add_argument("--method", required=True, choices=registry.names())
     t.add_argument("--trials", type=int, default=50, help="finished trials the study ends with, in all")
     t.add_argument("--jobs", type=int, default=1, help="worker processes on this machine")

@@ -416,6 +416,8 @@ def run_tasks(tasks: Sequence[EpisodeTask], out: str | Path, jobs: int = 1, desc
     """
     from tqdm import tqdm
 
+    for task in {t.setting(): t for t in tasks}.values():  # bad settings fail before anything is written
+        task.config()
     with RowWriter(out) as writer:
         done = existing_keys(out)
         todo = [t for t in tasks if t.key not in done]

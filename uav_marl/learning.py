@@ -461,6 +461,8 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         meta = {
             "algo": spec.algo, "scenario": spec.scenario, "seed": spec.seed, "timesteps_env": spec.timesteps,
             "timesteps_agent": spec.timesteps * n_uavs, "rollout_env_steps": params.n_envs * params.n_steps,
+            # SB3 collects whole rollouts: the run takes the budget up to the next rollout.
+            "timesteps_env_run": -(-spec.timesteps // (params.n_envs * params.n_steps)) * params.n_envs * params.n_steps,
             "eval_modes": list(spec.eval_modes), "config": config.to_dict(), "params": dataclasses.asdict(params),
             "command_line": command_line or shlex.join(sys.argv), "versions": _versions(),
         }

@@ -121,12 +121,32 @@ class MethodSpec:
 
 
 def build_dataclass(cls: type, values: Mapping[str, Any] | None, owner: str):
-    """``cls(**values)`` with unknown keys named (``TypeError``): the one check of dataclass keys."""
+    """``cls(**values)``, the one check of parameter dicts: unknown keys are named (``TypeError``),
+    and a value must be of its field's kind: a finite real number where the default is a number
+    (an integer where it is an integer), a bool where it is a bool (``ValueError`` naming the
+    field); then the class's own checks run."""
+    import math
+    import numbers
+
     values = dict(values or {})
-    names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(values) - set(names))
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
     if unknown:
-        raise TypeError(f"unknown parameter(s) {unknown} for {owner}; allowed: {', '.join(names) or 'none'}")
+        raise TypeError(f"unknown parameter(s) {unknown} for {owner}; allowed: {', '.join(fields) or 'none'}")
+    for name, value in values.items():
+        default = fields[name].default
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{owner}: {name} must be true or false, got {value!r}")
+        elif isinstance(default, numbers.Real) or (default is None and isinstance(value, numbers.Real)):
+            if value is None and (default is None or "None" in str(fields[name].type)):
+                continue  # an optional number left unset
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+                raise ValueError(f"{owner}: {name} must be a finite number, got {value!r}")
+            if isinstance(default, numbers.Integral) and value != int(value):
+                raise ValueError(f"{owner}: {name} must be an integer, got {value!r}")
+            if isinstance(default, numbers.Integral):
+                values[name] = int(value)
     return cls(**values)
 
 

@@ -33,9 +33,11 @@ class Renderer:
 
         self.env = env
         c = env.config
-        self.figure = Figure(figsize=(8.4, 4.4), dpi=80)
+        from matplotlib.lines import Line2D
+
+        self.figure = Figure(figsize=(9.6, 4.9), dpi=80)
         self.canvas = FigureCanvasAgg(self.figure)
-        self.axes = self.figure.subplots(1, 2)
+        self.axes = self.figure.subplots(1, 2, gridspec_kw={"wspace": 0.45})
         extent = (-0.5, c.width - 0.5, -0.5, c.height - 0.5)
         blank = np.zeros((c.height, c.width))
         self.images = []
@@ -43,14 +45,26 @@ class Renderer:
             self.axes, ("target probability P", "search status E / t"), ("viridis", "magma")
         ):
             img = ax.imshow(blank, origin="lower", extent=extent, vmin=0, vmax=1, cmap=cmap)
-            self.figure.colorbar(img, ax=ax, fraction=0.046, pad=0.04)
+            bar = self.figure.colorbar(img, ax=ax, fraction=0.046, pad=0.03)
+            bar.ax.tick_params(labelsize=7)
             ax.set_title(title, fontsize=9)
+            ax.set_xlabel("x (cells)", fontsize=8)
+            ax.set_ylabel("y (cells)", fontsize=8)
             ax.set_xlim(extent[0], extent[1])
             ax.set_ylim(extent[2], extent[3])
             ax.tick_params(labelsize=7)
             self.images.append(img)
         self._artists: list = []
         self._window = None
+        handles = [Line2D([], [], marker="^", color="w", mec="k", ls="", ms=7, label="UAV"),
+                   Line2D([], [], marker="x", color="r", mew=2, ls="", ms=7, label="target"),
+                   Line2D([], [], color="0.55", lw=1.2, label="sensing disc")]
+        if env.render_agent is not None:
+            handles.insert(1, Line2D([], [], marker="^", color="c", mec="k", ls="", ms=9,
+                                     label=f"{env.render_agent} (its maps)"))
+        self.figure.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False,
+                           facecolor="0.5")
+        self.figure.subplots_adjust(bottom=0.2, top=0.86, left=0.07, right=0.95)
 
     def _maps(self) -> tuple[np.ndarray, np.ndarray]:
         agent = self.env.render_agent
@@ -68,8 +82,11 @@ class Renderer:
         self.images[0].set_data(prob.T)
         self.images[1].set_data(status.T)
         uavs, targets = world.uav_positions, world.target_cells
+        agent = None if env.render_agent is None else env.agent_name_mapping[env.render_agent]
         for ax in self.axes:
             self._artists += ax.plot(uavs[:, 0], uavs[:, 1], "w^", ms=7, mec="k")
+            if agent is not None:
+                self._artists += ax.plot(uavs[agent, 0], uavs[agent, 1], "c^", ms=9, mec="k")
             self._artists += ax.plot(targets[:, 0], targets[:, 1], "rx", ms=7, mew=2)
             for x, y in uavs:
                 circle = Circle((x, y), env.config.sensing_radius, fill=False, ec="w", lw=0.6, alpha=0.7)
