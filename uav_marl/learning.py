@@ -457,12 +457,13 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         if curve_path.exists():
             curve_path.unlink()
         model = build_model(spec.algo, venv, params, seed=spec.seed, device=spec.device)
+    per_rollout = params.n_envs * params.n_steps
     if not meta_path.exists():
         meta = {
             "algo": spec.algo, "scenario": spec.scenario, "seed": spec.seed, "timesteps_env": spec.timesteps,
             "timesteps_agent": spec.timesteps * n_uavs, "rollout_env_steps": params.n_envs * params.n_steps,
             # SB3 collects whole rollouts: the run takes the budget up to the next rollout.
-            "timesteps_env_run": -(-spec.timesteps // (params.n_envs * params.n_steps)) * params.n_envs * params.n_steps,
+            "timesteps_env_run": -(-spec.timesteps // per_rollout) * per_rollout,
             "eval_modes": list(spec.eval_modes), "config": config.to_dict(), "params": dataclasses.asdict(params),
             "command_line": command_line or shlex.join(sys.argv), "versions": _versions(),
         }
@@ -474,7 +475,6 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
     callback = CallbackList([ProgressCallback(spec, config, bar), RolloutCurveCallback(spec, config, curve_path),
                              evaluation, CheckpointCallback(spec, config, start_steps), *callbacks])
     # Whole rollouts: SB3 stops after the rollout that reaches the budget; ask for exactly that.
-    per_rollout = params.n_envs * params.n_steps
     target = -(-spec.timesteps // per_rollout) * per_rollout
     remaining = max(target - start_steps, 0) * n_uavs
     try:
