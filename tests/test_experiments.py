@@ -31,3 +31,24 @@ def test_convergence_writes_curves_summary_and_panels(tmp_path, monkeypatch, cap
     capsys.readouterr()
     assert main(args) == 0  # everything finished: nothing is rerun
     assert "running" not in capsys.readouterr().out
+
+
+def test_fig5_fig6_and_the_generated_report(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    results = tmp_path / "results"
+    assert main(["experiment", "fig5", "--method", "aco", "--seed", "3", "--out", str(results / "paper")]) == 0
+    assert (results / "paper" / "fig5.png").stat().st_size > 20_000
+    info = json.loads((results / "paper" / "fig5.json").read_text())
+    assert info["seed"] == 3 and set(info["snapshots"]) == {"30", "180"}
+    assert main(["experiment", "fig6", "--methods", "acmommt", "random", "--radii", "1", "3", "--episodes", "2",
+                 "--jobs", "1", "--out", str(results / "paper" / "fig6")]) == 0
+    summary = pd.read_csv(results / "paper" / "fig6" / "summary.csv")
+    assert len(summary) == 2 * 2 * 2 and set(summary.comm_radius) == {0.0, 6.0}
+    assert main(["benchmark", "--methods", "random", "acmommt", "aco", "--scales", "20x20", "--uavs", "4", "6",
+                 "--episodes", "2", "--jobs", "1", "--out-dir", str(results / "benchmark")]) == 0
+    assert main(["experiment", "report", "--results", str(results)]) == 0
+    text = (results / "README.md").read_text()
+    for heading in ("## Fig. 4", "## Fig. 5", "## Fig. 6", "## Fig. 7 and Table 4"):
+        assert heading in text
+    assert "| acmommt | " in text and "A-CMOMMT and ACO far above Random" in text
+    assert "nan" not in text.lower()

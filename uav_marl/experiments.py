@@ -376,3 +376,11 @@ def add_commands(sub) -> None:
     f6.add_argument("--jobs", type=int, default=2)
     f6.add_argument("--out", default="runs/paper/fig6")
     f6.set_defaults(func=_fig6)
+
+    from uav_marl.report import _report
+
+    rp = esub.add_parser("report", help="results/README.md: the paper's figures and tables beside ours",
+                         description="Write results/README.md from the committed CSVs (every number generated).",
+                         epilog="example: uav-marl experiment report")
+    rp.add_argument("--results", default=None, help="the results folder (default: the package's results/)")
+    rp.set_defaults(func=_report)
