@@ -18,7 +18,7 @@ LAYERS = {
     "uav_marl.render": 5,
     "uav_marl.env": 6,
     "uav_marl": 7,  # the package: re-exports config, belief, env
-    "uav_marl.rollout": 8, "uav_marl.vec_env": 8, "uav_marl.policies": 8,
+    "uav_marl.batch": 7.5, "uav_marl.rollout": 8, "uav_marl.vec_env": 8, "uav_marl.policies": 8,
     "baselines.base": 8, "baselines.perception": 8.5, "baselines.acmommt": 9, "baselines.aco": 9.5,
     "baselines.lawnmower": 9.5, "baselines.greedy": 9.5, "baselines": 10,
     "uav_marl.evaluation": 11,

@@ -54,14 +54,29 @@ def test_lockstep_under_argmax_and_the_spread_answer(policy):
     assert not ((tracks["sample"][:, 0] == tracks["sample"][:, 1]).all(axis=1)).all()
 
 
+def _same(rows_a, rows_b):
+    for a, b in zip(rows_a, rows_b, strict=True):
+        for key in ("observation_rate", "exploration_rate", "team_return", "distinct_cells", "colocated_fraction"):
+            assert a[key] == pytest.approx(b[key], rel=1e-9, abs=1e-9), key
+
+
 def test_batched_episodes_equal_one_by_one(policy):
+    """Lockstep episodes in one BatchedWorld = one at a time = through the PettingZoo env."""
     seeds = [11, 12, 13, 14, 15]
     for mode in ("argmax", "sample", "spread"):
         together = run_episodes(policy, CONFIG, seeds, policy.method, mode, batch=5)
         alone = [run_episodes(policy, CONFIG, [s], policy.method, mode, batch=1)[0] for s in seeds]
-        for a, b in zip(together, alone):
-            for key in ("observation_rate", "exploration_rate", "team_return", "distinct_cells"):
-                assert a[key] == pytest.approx(b[key], rel=1e-9, abs=1e-9)
+        through_env = run_episodes(policy, CONFIG, seeds, policy.method, mode, on_step=lambda k, env: None)
+        _same(together, alone)
+        _same(together, through_env)
+
+
+@pytest.mark.parametrize("method", registry.names("heuristic"))
+def test_batched_heuristic_episodes_equal_the_env_path(method):
+    seeds = [21, 22, 23]
+    together = run_episodes(make_predictor(method), CONFIG, seeds, method, batch=3)
+    through_env = run_episodes(make_predictor(method), CONFIG, seeds, method, on_step=lambda k, env: None)
+    _same(together, through_env)
 
 
 def test_action_mode_is_recorded_and_never_mixed(tmp_path):

@@ -2,6 +2,8 @@
 
 Every map is an array ``(n_uavs, width, height)`` indexed ``[uav, x, y]``; ``adjacency`` is a bool
 ``(n_uavs, n_uavs)`` array, ``adjacency[i, j]`` true iff ``j`` is in ``N_i,t`` (true diagonal).
+Every function also takes a leading batch dimension (``(B, n_uavs, ...)``, many worlds at once,
+``uav_marl.batch.BatchedWorld``) and gives each copy what it gives that copy alone.
 
 No Python loop over UAVs, pairs or cells. Weighted sums over neighbours (15)-(16) are one dense
 ``(n, n) @ (n, cells)`` product each (BLAS; memory-bound at these sizes, measured in
@@ -21,9 +23,9 @@ Q_MAX = 20.0
 
 def _check_adjacency(adjacency: np.ndarray) -> np.ndarray:
     adjacency = np.asarray(adjacency, dtype=bool)
-    n = adjacency.shape[0]
-    if adjacency.ndim != 2 or adjacency.shape != (n, n) or not adjacency.diagonal().all():
-        raise ValueError("adjacency must be a square bool array with a true diagonal")
+    if adjacency.ndim < 2 or adjacency.shape[-1] != adjacency.shape[-2] or not np.diagonal(
+            adjacency, axis1=-2, axis2=-1).all():
+        raise ValueError("adjacency must be a square bool array (..., n, n) with a true diagonal")
     return adjacency
 
 
@@ -34,11 +36,11 @@ def neighbour_table(adjacency: np.ndarray) -> np.ndarray:
     the neighbour max at cost ``n_uavs x max_degree x cells``.
     """
     adjacency = _check_adjacency(adjacency)
-    n = adjacency.shape[0]
+    n = adjacency.shape[-1]
     index = np.arange(n)
     key = np.where(adjacency, index, n + index)  # neighbours first, in index order
-    key.sort(axis=1)
-    key = key[:, : int(adjacency.sum(axis=1).max())]
+    key.sort(axis=-1)
+    key = key[..., : int(adjacency.sum(axis=-1).max())]
     return np.where(key < n, key, index[:, None])
 
 
@@ -64,16 +66,16 @@ def log_odds_increment(
     detected = sensed & np.asarray(detections, dtype=bool)
     # 0 = not sensed, 1 = sensed without detection, 2 = sensed with detection.
     code = sensed.view(np.uint8) + detected.view(np.uint8)
-    return np.array([0.0, miss, hit])[code]
+    return np.take(np.array([0.0, miss, hit]), code)
 
 
 def fusion_weights(adjacency: np.ndarray) -> np.ndarray:
     """Eq. (17): ``w_ij = 1 - (d_i - 1)/N_U`` on the diagonal, ``1/N_U`` for other neighbours."""
     adjacency = _check_adjacency(adjacency)
-    n = adjacency.shape[0]
+    n = adjacency.shape[-1]
     weights = adjacency / float(n)
-    degree = adjacency.sum(axis=1)
-    weights[np.arange(n), np.arange(n)] = 1.0 - (degree - 1) / float(n)
+    degree = adjacency.sum(axis=-1)
+    weights[..., np.arange(n), np.arange(n)] = 1.0 - (degree - 1) / float(n)
     return weights
 
 
@@ -85,9 +87,9 @@ def fuse_log_odds(
     Not clipped (the environment clips the fused map to ``+-Q_MAX``).
     """
     adjacency = _check_adjacency(adjacency)
-    n = adjacency.shape[0]
-    flat_q = np.asarray(log_odds, dtype=np.float64).reshape(n, -1)
-    flat_increments = np.asarray(increments, dtype=np.float64).reshape(n, -1)
+    lead = adjacency.shape[:-1]  # (..., n)
+    flat_q = np.asarray(log_odds, dtype=np.float64).reshape(*lead, -1)
+    flat_increments = np.asarray(increments, dtype=np.float64).reshape(*lead, -1)
     pre_fusion = decay * flat_q + adjacency.astype(np.float64) @ flat_increments
     return (fusion_weights(adjacency) @ pre_fusion).reshape(np.shape(log_odds))
 
@@ -97,7 +99,11 @@ def fuse_search_status(
 ) -> np.ndarray:
     """Eqs. (19)-(20): ``E_i = t`` on ``S_i,t``, then element-wise max over ``N_i,t``."""
     own = np.where(sensed, np.asarray(t, dtype=search_status.dtype), search_status)
-    return own[neighbour_table(adjacency)].max(axis=1)
+    table = neighbour_table(adjacency)
+    if table.ndim == 2:
+        return own[table].max(axis=1)
+    batch = np.arange(len(table)).reshape(-1, 1, 1)
+    return own[batch, table].max(axis=2)
 
 
 def fuse_uav_locations(
@@ -109,13 +115,16 @@ def fuse_uav_locations(
     ``k`` with ``(A @ A)[i, k] > 0``. Returns float32 ``(n_uavs, *shape)``.
     """
     adjacency = _check_adjacency(adjacency)
-    n = adjacency.shape[0]
     a = adjacency.astype(np.int32)
     two_hop = (a @ a) > 0
-    i_idx, k_idx = np.nonzero(two_hop)
-    locations = np.zeros((n, *shape), dtype=np.float32)
     positions = np.asarray(uav_positions)
-    locations[i_idx, positions[k_idx, 0], positions[k_idx, 1]] = 1.0
+    locations = np.zeros((*adjacency.shape[:-1], *shape), dtype=np.float32)
+    if two_hop.ndim == 2:
+        i_idx, k_idx = np.nonzero(two_hop)
+        locations[i_idx, positions[k_idx, 0], positions[k_idx, 1]] = 1.0
+    else:
+        b_idx, i_idx, k_idx = np.nonzero(two_hop)
+        locations[b_idx, i_idx, positions[b_idx, k_idx, 0], positions[b_idx, k_idx, 1]] = 1.0
     return locations
 
 

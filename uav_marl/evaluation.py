@@ -59,7 +59,7 @@ PAPER_UAVS = (4, 6, 8, 10)
 PAPER_EPISODES = 10
 
 #: Episodes per unit of work: a learned method's chunk runs in lockstep.
-CHUNK = {"learned": 16, "heuristic": 5}
+CHUNK = {"learned": 16, "heuristic": 16}
 
 
 class HarnessError(ValueError):

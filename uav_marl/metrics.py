@@ -30,8 +30,8 @@ LABELS = {
 
 
 def observed_targets(uav_target: np.ndarray, sensing_radius: float, eps: float = 1e-9) -> np.ndarray:
-    """(7) ``O_k,t``: some UAV is within ``R_s`` of target ``k``; ``uav_target`` is ``(n, V)``."""
-    return (uav_target <= sensing_radius + eps).any(axis=0)
+    """(7) ``O_k,t``: some UAV is within ``R_s`` of target ``k``; ``uav_target`` is ``(..., n, V)``."""
+    return (uav_target <= sensing_radius + eps).any(axis=-2)
 
 
 def target_observation_rates(observed_steps: np.ndarray, t: int) -> np.ndarray:
@@ -40,7 +40,7 @@ def target_observation_rates(observed_steps: np.ndarray, t: int) -> np.ndarray:
 
 
 def exploration_rate(coverage: np.ndarray, t: int) -> float:
-    """(9) ``beta = sum F / (t * L_x * L_y)``, ``F`` the last step each cell was covered."""
+    """(9) ``beta = sum F / (t * L_x * L_y)``, ``F`` the last step each cell was covered ``(W, H)``."""
     return float(coverage.sum() / (max(t, 1) * coverage.size))
 
 

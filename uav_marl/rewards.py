@@ -1,6 +1,7 @@
 """Section 5.3's reward, one pure function per term, all UAVs at once (``shared/SPEC.md``).
 
 ``r_i,t = r1 + r2 - r3``; distances are Euclidean in cells, compared with a tolerance of 1e-9.
+Arrays may carry leading batch dimensions (many worlds at once): UAVs and targets are the last axes.
 """
 
 from __future__ import annotations
@@ -15,13 +16,13 @@ def tracking_reward(uav_target: np.ndarray, sensing_radius: float, weight: float
     """(35) ``r1_i = w1 * sum_{k: d_ik <= R_s} (1 + (R_s - d_ik) / R_s)``; ``uav_target`` is ``(n, V)``."""
     rs = sensing_radius
     in_range = uav_target <= rs + EPS
-    return weight * np.where(in_range, 1.0 + (rs - uav_target) / rs, 0.0).sum(axis=1)
+    return weight * np.where(in_range, 1.0 + (rs - uav_target) / rs, 0.0).sum(axis=-1)
 
 
 def local_exploration(search_status: np.ndarray, t: int) -> np.ndarray:
     """(37) ``beta_i,t = sum E_i,t / (t * L_x * L_y)`` for each UAV; ``search_status`` is ``(n, W, H)``."""
-    n, w, h = search_status.shape
-    return search_status.reshape(n, -1).sum(axis=1) / float(t * w * h)
+    *lead, w, h = search_status.shape
+    return search_status.reshape(*lead, -1).sum(axis=-1) / float(t * w * h)
 
 
 def exploration_reward(beta: np.ndarray, beta_before: np.ndarray, weight: float) -> np.ndarray:
@@ -33,5 +34,5 @@ def overlap_penalty(uav_uav: np.ndarray, sensing_radius: float, weight: float) -
     """(38) ``r3_i = w3 * sum_{j != i: d_ij <= 2 R_s} exp((2 R_s - d_ij) / (2 R_s))`` (a penalty);
     ``uav_uav`` is the ``(n, n)`` distance matrix. A UAV in the same cell counts with ``e^1``."""
     two_rs = 2 * sensing_radius
-    close = (uav_uav <= two_rs + EPS) & ~np.eye(len(uav_uav), dtype=bool)
-    return weight * np.where(close, np.exp((two_rs - uav_uav) / two_rs), 0.0).sum(axis=1)
+    close = (uav_uav <= two_rs + EPS) & ~np.eye(uav_uav.shape[-1], dtype=bool)
+    return weight * np.where(close, np.exp((two_rs - uav_uav) / two_rs), 0.0).sum(axis=-1)

@@ -99,6 +99,7 @@ def colocated_rank(cells: np.ndarray) -> np.ndarray:
 class EpisodeStats:
     """Per-episode accumulators beyond the paper's metrics (lockstep and stacking diagnostics)."""
 
+    config: ScenarioConfig
     returns: np.ndarray
     colocated_steps: int = 0  # steps with at least two UAVs in one cell
     distinct_cells: float = 0.0  # sum over steps of the number of distinct UAV cells
@@ -106,21 +107,18 @@ class EpisodeStats:
     observed: int = 0  # number of (step, observed target) pairs
     start: float = field(default_factory=time.perf_counter)
 
-    def update(self, env: UavSearchTrackEnv, rewards: np.ndarray) -> None:
-        world = env.world
+    def update(self, cells: np.ndarray, target_cells: np.ndarray, rewards: np.ndarray) -> None:
         self.returns += rewards
-        cells = world.uav_positions
-        n_distinct = len(np.unique(cells[:, 0] * env.config.height + cells[:, 1]))
+        n_distinct = len(np.unique(cells[:, 0] * self.config.height + cells[:, 1]))
         self.distinct_cells += n_distinct
         self.colocated_steps += n_distinct < len(cells)
-        in_range = pairwise_distance(cells, world.target_cells) <= env.config.sensing_radius + 1e-9
+        in_range = pairwise_distance(cells, target_cells) <= self.config.sensing_radius + 1e-9
         count = in_range.sum(axis=0)
         self.watchers += float(count.sum())
         self.observed += int((count > 0).sum())
 
-    def result(self, env: UavSearchTrackEnv) -> dict[str, Any]:
-        m = env.metrics()
-        steps = max(env.t, 1)
+    def result(self, m: dict, t: int) -> dict[str, Any]:
+        steps = max(t, 1)
         return {
             "observation_rate": m["observation_rate"],
             "exploration_rate": m["exploration_rate"],
@@ -130,7 +128,7 @@ class EpisodeStats:
             "colocated_fraction": self.colocated_steps / steps,
             "distinct_cells": self.distinct_cells / steps,
             "uavs_per_observed_target": self.watchers / self.observed if self.observed else float("nan"),
-            "steps": env.t,
+            "steps": t,
             "wall_seconds": time.perf_counter() - self.start,
         }
 
@@ -150,13 +148,17 @@ def run_episodes(
 ) -> list[dict[str, Any]]:
     """Run the episodes of ``seeds`` with ``predictor``; one result dict per seed, in order.
 
-    A policy predictor runs up to ``batch`` episodes in lockstep (one forward pass per step);
-    a team predictor one at a time. ``steps`` stops early (default: the whole episode);
-    ``on_step(k, env)`` is called after reset and after every step of episode ``k``; ``options``
-    go to every episode's ``reset`` (fixed initial positions, Gymnasium's convention).
+    Up to ``batch`` episodes step together as one ``BatchedWorld``: a policy predictor answers all
+    their UAVs in one forward pass; a team predictor (``predictor`` is then called per episode,
+    or ``make_predictor()`` gives one per episode) decides copy by copy. ``steps`` stops early
+    (default: the whole episode); ``options`` go to every episode's reset (fixed initial
+    positions, Gymnasium's convention). With ``on_step(k, env)`` (called after reset and after
+    every step of episode ``k``) or a ``render_mode``, episodes run through the PettingZoo env one
+    by one instead; both paths give the same episodes (tested).
     """
     seeds = [int(s) for s in seeds]
-    if is_policy(predictor):
+    policy = is_policy(predictor)
+    if policy:
         check_action_mode(action_mode)
     elif action_mode != NATIVE_MODE:
         raise ValueError(f"{method} decides by its own rule: action mode must be {NATIVE_MODE!r}, "
@@ -164,63 +166,97 @@ def run_episodes(
     if batch < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")
     horizon = config.max_steps if steps is None else max(0, min(int(steps), config.max_steps))
-    make = lambda: UavSearchTrackEnv(config, render_mode=render_mode, render_agent=render_agent)  # noqa: E731
     results: list[dict[str, Any]] = []
-    if not is_policy(predictor):
+    if on_step is not None or render_mode is not None:
         for k, seed in enumerate(seeds):
-            results.append(_team_episode(predictor, make(), seed, method, horizon, k, on_step, options))
+            env = UavSearchTrackEnv(config, render_mode=render_mode, render_agent=render_agent)
+            results.append(_env_episode(predictor, env, seed, method, action_mode, horizon, k, on_step, options))
         return results
     for first in range(0, len(seeds), batch):
         chunk = seeds[first : first + batch]
-        results += _policy_episodes(predictor, make, chunk, method, action_mode, horizon, first, on_step, options)
+        results += _batched_episodes(predictor, config, chunk, method, action_mode, horizon, options)
     return results
 
 
-def _team_episode(predictor, env: UavSearchTrackEnv, seed: int, method: str, horizon: int, k: int,
-                  on_step, options) -> dict[str, Any]:
-    n = env.config.n_uavs
-    stats = EpisodeStats(np.zeros(n))
-    env.reset(seed=seed, options=options)
-    predictor.reset(env.config, seed=controller_seed(method, seed))
-    if on_step is not None:
-        on_step(k, env)
-    state = None
-    episode_start = np.ones(n, dtype=bool)
-    for _ in range(horizon):
-        actions, state = predictor.predict(env.knowledge(), state=state, episode_start=episode_start,
-                                           deterministic=True)
-        episode_start[:] = False
-        stats.update(env, env.step_team(np.asarray(actions, dtype=np.int64)))
-        if on_step is not None:
-            on_step(k, env)
-    return stats.result(env)
+def _team_predictors(predictor, n: int) -> list:
+    """One team predictor per episode of a batch: copies of ``predictor`` (they keep per-episode
+    state such as pheromone maps or waypoints; each is reset with its episode's seed)."""
+    import copy
+
+    return [predictor] + [copy.deepcopy(predictor) for _ in range(n - 1)]
 
 
-def _policy_episodes(predictor, make, seeds: list[int], method: str, mode: str, horizon: int, first: int,
-                     on_step, options) -> list[dict[str, Any]]:
-    envs = [make() for _ in seeds]
-    n = envs[0].config.n_uavs
-    stats = [EpisodeStats(np.zeros(n)) for _ in seeds]
+def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], method: str, mode: str, horizon: int,
+                      options) -> list[dict[str, Any]]:
+    from uav_marl.batch import BatchedWorld
+
+    world = BatchedWorld(config, len(seeds))
+    world.reset(seeds, options)
+    n = config.n_uavs
+    stats = [EpisodeStats(config, np.zeros(n)) for _ in seeds]
     rngs = [np.random.default_rng(controller_seed(method, s)) for s in seeds]
-    for k, (env, seed) in enumerate(zip(envs, seeds)):
-        env.reset(seed=seed, options=options)
-        if on_step is not None:
-            on_step(first + k, env)
-    state = predictor.initial_state(n * len(envs))
-    episode_start = np.ones(n * len(envs), dtype=bool)
+    policy = is_policy(predictor)
+    if policy:
+        state = predictor.initial_state(n * len(seeds))
+    else:
+        team = _team_predictors(predictor, len(seeds))
+        for p, seed in zip(team, seeds):
+            p.reset(config, seed=controller_seed(method, seed))
+        states = [None] * len(seeds)
+    episode_start = np.ones(n * len(seeds), dtype=bool)
     for _ in range(horizon):
-        worlds = [env.world for env in envs]
-        obs = np.concatenate([w.observations() for w in worlds])
-        masks = np.concatenate([w.masks for w in worlds])
-        probs, state = predictor.action_probabilities(obs, masks, state, episode_start)
+        obs = world.observations()
+        if policy:
+            masks = world.masks.reshape(-1, world.masks.shape[-1])
+            probs, state = predictor.action_probabilities(obs.reshape(-1, *obs.shape[2:]), masks, state,
+                                                          episode_start)
+            probs = probs.reshape(len(seeds), n, -1)
+            actions = np.stack([select_actions(probs[k], world.masks[k], mode, rngs[k], world.uav_positions[k])
+                                for k in range(len(seeds))])
+        else:
+            actions = np.empty((len(seeds), n), dtype=np.int64)
+            for k, p in enumerate(team):
+                a, states[k] = p.predict(world.knowledge(k, obs[k]), state=states[k],
+                                         episode_start=episode_start[k * n:(k + 1) * n], deterministic=True)
+                actions[k] = np.asarray(a, dtype=np.int64)
         episode_start[:] = False
-        for k, env in enumerate(envs):
-            rows = slice(k * n, (k + 1) * n)
-            actions = select_actions(probs[rows], masks[rows], mode, rngs[k], env.world.uav_positions)
-            stats[k].update(env, env.step_team(actions))
-            if on_step is not None:
-                on_step(first + k, env)
-    out = [s.result(env) for s, env in zip(stats, envs)]
+        if actions.min() < 0 or actions.max() >= 9:
+            raise ValueError(f"{method} returned actions outside 0..8: {actions.tolist()}")
+        world.step(actions)
+        cells, targets = world.uav_positions, world.target_cells
+        for k in range(len(seeds)):
+            stats[k].update(cells[k], targets[k], world.rewards[k])
+    out = [s.result(world.metrics(k), world.t) for k, s in enumerate(stats)]
     for row in out:  # the batch's time, shared among its episodes
         row["wall_seconds"] /= len(out)
     return out
+
+
+def _env_episode(predictor, env: UavSearchTrackEnv, seed: int, method: str, mode: str, horizon: int, k: int,
+                 on_step, options) -> dict[str, Any]:
+    """One episode through the PettingZoo env (rendering, per-step hooks)."""
+    n = env.config.n_uavs
+    stats = EpisodeStats(env.config, np.zeros(n))
+    env.reset(seed=seed, options=options)
+    policy = is_policy(predictor)
+    rng = np.random.default_rng(controller_seed(method, seed))
+    state = predictor.initial_state(n) if policy else None
+    if not policy:
+        predictor.reset(env.config, seed=controller_seed(method, seed))
+    if on_step is not None:
+        on_step(k, env)
+    episode_start = np.ones(n, dtype=bool)
+    for _ in range(horizon):
+        if policy:
+            world = env.world
+            probs, state = predictor.action_probabilities(world.observations(), world.masks, state, episode_start)
+            actions = select_actions(probs, world.masks, mode, rng, world.uav_positions)
+        else:
+            actions, state = predictor.predict(env.knowledge(), state=state, episode_start=episode_start,
+                                               deterministic=True)
+        episode_start[:] = False
+        rewards = env.step_team(np.asarray(actions, dtype=np.int64))
+        stats.update(env.world.uav_positions, env.world.target_cells, rewards)
+        if on_step is not None:
+            on_step(k, env)
+    return stats.result(env.metrics(), env.t)
