@@ -25,7 +25,6 @@ import json
 import os
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -42,12 +41,12 @@ from uav_marl.evaluation import (
     SEED_BASE,
     EpisodeTask,
     chunks,
+    parallel_map,
     run_chunk,
     write_atomic,
 )
 from uav_marl.learning import EvaluationCallback, RunSpec, TrainingStopped, train
 from uav_marl.rollout import ACTION_MODES
-from uav_marl.threads import worker_initializer
 
 # Heartbeat retries and fail_stale_trials are stable in practice but flagged experimental.
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
@@ -381,11 +380,9 @@ def _tune(args) -> None:
     if args.jobs == 1:
         worker(url, name, objective, args.heartbeat, show_progress=True)
     else:
-        with ProcessPoolExecutor(max_workers=args.jobs, initializer=worker_initializer) as pool:
-            futures = [pool.submit(_worker_process, (url, name, objective, args.heartbeat, i == 0))
-                       for i in range(args.jobs)]
-            for f in futures:
-                f.result()
+        jobs = [(url, name, objective, args.heartbeat, i == 0) for i in range(args.jobs)]
+        for _ in parallel_map(_worker_process, jobs, args.jobs):
+            pass
     result = export(study, args.method, args.metric, args.pareto, out_dir)
     shown = ", ".join(f"{v:.4f}" for v in result["value"]) if isinstance(result["value"], list) \
         else f"{result['value']:.4f}"

@@ -391,9 +391,66 @@ def write_atomic(path: str | Path, text: str) -> None:
     tmp.replace(path)
 
 
-def parallel_map(fn, items: Sequence, jobs: int = 1, initializer=worker_initializer):
-    """``(item, fn(item))`` as each finishes; ``jobs > 1`` runs them in worker processes (one
-    thread each, ended if this process dies). The one process-pool runner of the suite."""
+def scheduler_address(scheduler: str | None = None) -> str | None:
+    """``--scheduler``, else ``$UAV_MARL_SCHEDULER``, else ``None`` (local processes)."""
+    address = scheduler or os.environ.get("UAV_MARL_SCHEDULER") or None
+    if address is not None and "://" not in address:
+        raise HarnessError(f"--scheduler must be a Dask scheduler address such as tcp://host:8786, got {address!r}")
+    return address
+
+
+def connect_scheduler(scheduler: str | None = None, timeout: float = 15):
+    """A ``distributed.Client`` for ``--scheduler`` / ``$UAV_MARL_SCHEDULER``, or ``None``."""
+    address = scheduler_address(scheduler)
+    if address is None:
+        return None
+    try:
+        from distributed import Client
+    except ImportError:
+        raise HarnessError("a Dask scheduler needs dask.distributed: pip install 'uav-marl[cluster]'") from None
+    try:
+        return Client(address, timeout=timeout)
+    except OSError as exc:
+        raise HarnessError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+
+
+def _one_thread_call(fn, item):
+    """What a Dask worker runs: the suite's thread discipline, then the task."""
+    from uav_marl.threads import limit_threads
+
+    limit_threads(1)
+    return fn(item)
+
+
+def parallel_map(fn, items: Sequence, jobs: int = 1, initializer=worker_initializer, scheduler=None):
+    """``(item, fn(item))`` as each finishes: the one runner of the suite's independent work.
+
+    Local: ``jobs > 1`` runs them in worker processes (one thread each, ended if this process dies).
+    With a Dask scheduler (``scheduler``: an address or a connected client, or ``$UAV_MARL_SCHEDULER``;
+    e.g. ``tcp://host:8786``;
+    ``dask-jobqueue`` starts such clusters on SLURM / PBS) the items go to its workers instead; the
+    results are the same, since every task carries its own seeds. Workers must import this
+    package and, for training runs, see the same output folder.
+    """
+    address = scheduler_address(scheduler)
+    if address is not None:
+        try:
+            from distributed import Client
+            from distributed import as_completed as dask_completed
+        except ImportError:
+            raise HarnessError("a Dask scheduler needs dask.distributed: pip install 'uav-marl[cluster]'") from None
+        try:
+            client = Client(address, timeout=30)
+        except OSError as exc:
+            raise HarnessError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+        try:
+            futures = client.map(_one_thread_call, [fn] * len(items), list(items), pure=False)
+            index = {f.key: k for k, f in enumerate(futures)}
+            for future in dask_completed(futures):
+                yield items[index[future.key]], future.result()
+        finally:
+            client.close()
+        return
     if jobs <= 1:
         for item in items:
             yield item, fn(item)
@@ -409,7 +466,8 @@ def parallel_map(fn, items: Sequence, jobs: int = 1, initializer=worker_initiali
             raise
 
 
-def run_tasks(tasks: Sequence[EpisodeTask], out: str | Path, jobs: int = 1, desc: str = "episodes") -> int:
+def run_tasks(tasks: Sequence[EpisodeTask], out: str | Path, jobs: int = 1, desc: str = "episodes",
+              scheduler: str | None = None) -> int:
     """Run the tasks whose rows are not yet in ``out``, appending rows as they finish.
 
     Returns the number of episodes run now. ``jobs > 1`` runs chunks of episodes in worker processes.
@@ -418,6 +476,7 @@ def run_tasks(tasks: Sequence[EpisodeTask], out: str | Path, jobs: int = 1, desc
 
     for task in {t.setting(): t for t in tasks}.values():  # bad settings fail before anything is written
         task.config()
+    client = connect_scheduler(scheduler)  # an unreachable scheduler too
     with RowWriter(out) as writer:
         done = existing_keys(out)
         todo = [t for t in tasks if t.key not in done]
@@ -426,7 +485,7 @@ def run_tasks(tasks: Sequence[EpisodeTask], out: str | Path, jobs: int = 1, desc
         if not todo:
             return 0
         with tqdm(total=len(todo), desc=desc, unit="ep") as bar:
-            for _, rows in parallel_map(run_chunk, chunks(todo), jobs):
+            for _, rows in parallel_map(run_chunk, chunks(todo), jobs, scheduler=client):
                 for row in rows:
                     writer.write(row)
                 bar.update(len(rows))
@@ -627,7 +686,7 @@ def _evaluate(args) -> None:
     uavs = args.uavs or [SCENARIOS[args.scenario].n_uavs]
     tasks = method_tasks(args.method, args.scenario, uavs, args.episodes, args.seed, params, args.model,
                          args.action_modes)
-    run_tasks(tasks, args.out, jobs=args.jobs, desc=f"evaluate {args.method}")
+    run_tasks(tasks, args.out, jobs=args.jobs, desc=f"evaluate {args.method}", scheduler=args.scheduler)
     summary = summarize(rows_of(tasks, read_rows(args.out)))
     cols = ["method", "action_mode", "scenario", "n_uavs", "runs", "episodes", "observation_rate_mean",
             "exploration_rate_mean", "observation_rate_std_mean", "mean_uav_return_mean"]
@@ -657,7 +716,7 @@ def _benchmark(args) -> None:
     tasks = benchmark_tasks(methods, args.scales, uavs, episodes, args.seed, params, args.action_modes)
     episodes_csv = out_dir / "episodes.csv"
     start = time.perf_counter()
-    ran = run_tasks(tasks, episodes_csv, jobs=args.jobs, desc="benchmark")
+    ran = run_tasks(tasks, episodes_csv, jobs=args.jobs, desc="benchmark", scheduler=getattr(args, "scheduler", None))
     elapsed = time.perf_counter() - start
     summary = summarize(rows_of(tasks, read_rows(episodes_csv)))
     write_atomic(out_dir / "summary.csv", summary.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
@@ -670,6 +729,12 @@ def _benchmark(args) -> None:
         table = summary.pivot_table(index=["scenario", "n_uavs"], columns="label", values=metric)
         print(f"\n{metric}:\n" + table.to_string(float_format=lambda v: f"{v:.3f}"))
     print(f"wrote {episodes_csv}, {out_dir / 'summary.csv'}, {plot}")
+
+
+def add_scheduler_flag(parser) -> None:
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="a Dask scheduler (tcp://host:8786) to run the work on instead of local --jobs "
+                             "processes; default $UAV_MARL_SCHEDULER")
 
 
 def add_commands(sub) -> None:
@@ -693,6 +758,7 @@ def add_commands(sub) -> None:
                    help="learned methods: how actions are picked from the policy")
     p.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"),
                    help="torch device of learned policies (auto = CUDA when torch sees it)")
+    add_scheduler_flag(p)
     p.add_argument("--out", default="runs/evaluate/episodes.csv", help="episodes CSV (appended; rerun to resume)")
     p.set_defaults(func=_evaluate)
 
@@ -712,6 +778,7 @@ def add_commands(sub) -> None:
                    help="learned methods: how actions are picked from the policy")
     b.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"),
                    help="torch device of learned policies (auto = CUDA when torch sees it)")
+    add_scheduler_flag(b)
     b.add_argument("--out-dir", default=None, help="default runs/benchmark (quick: runs/benchmark/quick); "
                    "the committed tables: results/benchmark")
     b.set_defaults(func=_benchmark)

@@ -11,15 +11,13 @@ from __future__ import annotations
 
 import json
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 from uav_marl import registry
-from uav_marl.evaluation import load_params_file, stratified_interval, write_atomic
+from uav_marl.evaluation import add_scheduler_flag, load_params_file, parallel_map, stratified_interval, write_atomic
 from uav_marl.learning import RunSpec, check_train_params, ship_run, train
 from uav_marl.rollout import ACTION_MODES
-from uav_marl.threads import worker_initializer
 
 CURVE_METRICS = (("mean_uav_return", "episode reward per UAV"), ("observation_rate", "average observation rate"),
                  ("exploration_rate", "average exploration rate"))
@@ -151,16 +149,9 @@ def _convergence(args) -> None:
         print(f"{len(specs) - len(todo)} of {len(specs)} runs finished already; running {len(todo)} "
               f"with {args.jobs} jobs")
         with tqdm(total=len(todo), desc="convergence runs", unit="run") as bar:
-            if args.jobs == 1:
-                for spec in todo:
-                    _report(bar, _run(spec))
-                    bar.update()
-            else:
-                with ProcessPoolExecutor(max_workers=args.jobs, initializer=worker_initializer) as pool:
-                    futures = [pool.submit(_run, spec) for spec in todo]
-                    for f in as_completed(futures):
-                        _report(bar, f.result())
-                        bar.update()
+            for _, result in parallel_map(_run, todo, args.jobs, scheduler=getattr(args, "scheduler", None)):
+                _report(bar, result)
+                bar.update()
         elapsed = time.perf_counter() - start
         write_atomic(out / "timing.json", json.dumps(
             {"runs": len(todo), "jobs": args.jobs, "wall_seconds": elapsed, "timesteps_env": args.timesteps}, indent=2))
@@ -321,7 +312,7 @@ def _fig6(args) -> None:
     methods = args.methods or [m for m in available_methods() if m in ("acmommt", "aco") or registry.get(m).learned]
     out = Path(args.out)
     tasks = fig6_tasks(methods, args.radii, args.episodes, args.seed, args.action_modes)
-    run_tasks(tasks, out / "episodes.csv", jobs=args.jobs, desc="fig6")
+    run_tasks(tasks, out / "episodes.csv", jobs=args.jobs, desc="fig6", scheduler=getattr(args, "scheduler", None))
     summary = summarize(rows_of(tasks, read_rows(out / "episodes.csv")))
     write_atomic(out / "summary.csv", summary.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
     plot = plot_fig6(summary, out / "fig6.png")
@@ -329,6 +320,77 @@ def _fig6(args) -> None:
             "observation_rate_mean", "exploration_rate_mean"]
     print(summary[cols].to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     print(f"wrote {out / 'episodes.csv'}, {out / 'summary.csv'}, {plot}")
+
+
+# ---------------------------------------------------------------------------------- the whole paper
+PAPER_STEPS = ("fig4", "fig5", "fig6", "fig7", "report")
+
+
+def _paper(args) -> None:
+    """Every figure and table of the paper as resumable steps; a summary of what ran."""
+    import argparse
+    import shutil
+
+    from uav_marl.evaluation import DEFAULT_ACTION_MODE, SEED_BASE, _benchmark
+    from uav_marl.paths import results_dir
+    from uav_marl.report import write_report
+
+    out = Path(args.out or ("runs/paper-quick" if args.quick else "runs/paper-all"))
+    force = set(args.force or ())
+    quick = args.quick
+    committed = results_dir() / "convergence"
+
+    def fig4() -> None:
+        if args.train:
+            ns = argparse.Namespace(algos=list(registry.names("learned")) if not quick else ["ippo", "mappo"],
+                                    seeds=[0, 1, 2, 3, 4] if not quick else [0],
+                                    timesteps=100_000 if not quick else 3_200,
+                                    eval_every=10_000 if not quick else 1_600,
+                                    eval_episodes=5 if not quick else 2, jobs=args.jobs, params=None,
+                                    out=str(out / "convergence"), ship=not quick, scheduler=args.scheduler)
+            _convergence(ns)
+        else:  # the committed runs of the shipped models
+            if not (committed / "summary.csv").exists():
+                raise ValueError(f"no committed convergence results in {committed}; pass --train")
+            (out / "convergence").mkdir(parents=True, exist_ok=True)
+            for name in ("curves.csv", "final_eval.csv", "summary.csv", "fig4.png"):
+                if (committed / name).exists():
+                    shutil.copyfile(committed / name, out / "convergence" / name)
+
+    def fig5() -> None:
+        _fig5(argparse.Namespace(method="mappo", model=None, action_mode=None, seed=SEED_BASE, out=str(out / "paper")))
+
+    def fig6() -> None:
+        _fig6(argparse.Namespace(methods=None, radii=[1, 3, 5] if quick else list(FIG6_RADII),
+                                 episodes=2 if quick else 10, seed=SEED_BASE, action_modes=[DEFAULT_ACTION_MODE],
+                                 jobs=args.jobs, out=str(out / "paper" / "fig6"), scheduler=args.scheduler))
+
+    def fig7() -> None:
+        _benchmark(argparse.Namespace(quick=quick, methods=None, scales=["20x20", "30x30", "40x40"], uavs=None,
+                                      episodes=None, seed=SEED_BASE, jobs=args.jobs, params=None,
+                                      action_modes=[DEFAULT_ACTION_MODE], device="cpu",
+                                      out_dir=str(out / "benchmark"), scheduler=args.scheduler))
+
+    def report() -> None:
+        write_report(out)
+
+    steps = {"fig4": (fig4, out / "convergence" / "summary.csv"), "fig5": (fig5, out / "paper" / "fig5.png"),
+             "fig6": (fig6, out / "paper" / "fig6" / "fig6.png"), "fig7": (fig7, out / "benchmark" / "fig7.png"),
+             "report": (report, None)}
+    done = []
+    for name in PAPER_STEPS:
+        run, marker = steps[name]
+        if marker is not None and marker.exists() and name not in force:
+            done.append((name, "already there", 0.0))
+            continue
+        print(f"== {name}", flush=True)
+        start = time.perf_counter()
+        run()
+        done.append((name, "ran", time.perf_counter() - start))
+    print("\n| step | status | seconds |\n|---|---|---|")
+    for name, status, seconds in done:
+        print(f"| {name} | {status} | {seconds:.0f} |")
+    print(f"total {sum(d[2] for d in done):.0f} s; entry point {out / 'README.md'}")
 
 
 def add_commands(sub) -> None:
@@ -347,6 +409,7 @@ def add_commands(sub) -> None:
     c.add_argument("--params", default=None, help="JSON file {algo: {TrainParams field: value}}")
     c.add_argument("--out", default="runs/convergence", help="the committed results: results/convergence")
     c.add_argument("--ship", action="store_true", help="copy the finished policies to results/models/")
+    add_scheduler_flag(c)
     c.set_defaults(func=_convergence)
 
     from uav_marl.evaluation import DEFAULT_ACTION_MODE, SEED_BASE
@@ -375,7 +438,21 @@ def add_commands(sub) -> None:
     f6.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES)
     f6.add_argument("--jobs", type=int, default=2)
     f6.add_argument("--out", default="runs/paper/fig6")
+    add_scheduler_flag(f6)
     f6.set_defaults(func=_fig6)
+
+    pp = esub.add_parser("paper", help="every figure and table of the paper, as resumable steps",
+                         description="Fig. 4 (the shipped models' convergence runs, or --train), Fig. 5, Fig. 6, "
+                                     "Fig. 7 / Table 4 and the README beside the paper; finished steps are skipped.",
+                         epilog="example: uav-marl experiment paper --quick")
+    pp.add_argument("--quick", action="store_true", help="a minutes-long miniature")
+    pp.add_argument("--train", action="store_true", help="retrain the learned methods (Fig. 4) instead of using "
+                    "the committed runs; the full version ships the new models")
+    pp.add_argument("--force", nargs="+", choices=PAPER_STEPS, default=None, help="redo these steps")
+    pp.add_argument("--jobs", type=int, default=2)
+    pp.add_argument("--out", default=None, help="default runs/paper-all (quick: runs/paper-quick)")
+    add_scheduler_flag(pp)
+    pp.set_defaults(func=_paper)
 
     from uav_marl.report import _report
 
