@@ -41,7 +41,7 @@ from uav_marl.threads import worker_initializer
 #: Evaluation episodes use seeds ``SEED_BASE + k``: disjoint from the training runs' seeds.
 SEED_BASE = 10_000
 #: The action mode learned methods are evaluated with unless told otherwise (README: why).
-DEFAULT_ACTION_MODE = "spread"
+DEFAULT_ACTION_MODE = "sample"
 
 METRICS = (*PAPER_METRICS, *RETURNS, *DIAGNOSTICS)
 ROW_FIELDS = (
