@@ -127,3 +127,17 @@ def test_render_gif(tmp_path):
     assert main(["render", "--policy", "aco", "--steps", "4", "--out", str(out)]) == 0
     with Image.open(out) as im:
         assert im.n_frames == 5
+
+
+def test_shipped_models_are_found_from_any_folder(tmp_path):
+    """Results do not depend on the current folder: a folder outside the repository finds them."""
+    result = run_cli("evaluate", "--method", "mappo", "--scenario", "train", "--uavs", "3", "--episodes", "1",
+                     "--jobs", "1", "--out", "e.csv", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    rows = pd.read_csv(tmp_path / "e.csv")
+    assert sorted(rows.run) == [f"seed_{k}" for k in range(5)] and set(rows.action_mode) == {"sample"}
+    result = run_cli("benchmark", "--quick", "--methods", "random", "ippo", "--scales", "20x20", "--jobs", "1",
+                     cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    summary = pd.read_csv(tmp_path / "runs" / "benchmark" / "quick" / "summary.csv")
+    assert set(summary.method) == {"random", "ippo"} and (summary[summary.method == "ippo"].runs == 5).all()

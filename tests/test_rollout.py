@@ -108,8 +108,7 @@ def test_a_shipped_model_of_each_algorithm_runs_through_the_harness(method):
     from uav_marl.evaluation import default_models, run_chunk
 
     models = default_models(method)
-    if not models:
-        pytest.skip(f"no shipped {method} model")
+    assert len(models) == 5, f"results/models/{method} should hold the 5 training seeds"
     rows = run_chunk([EpisodeTask(method, "30x30", 4, 7 + k, model=str(models[0]), overrides={"max_steps": 20})
                       for k in range(2)])
     assert [r["steps"] for r in rows] == [20, 20] and rows[0]["run"] == models[0].stem

@@ -39,6 +39,13 @@ class BatchedWorld:
         t = self._template
         self.shape, self.offsets, self._pad, self._padded_shape = t.shape, t.offsets, t._pad, t._padded_shape
         self._batch_index = np.arange(batch)
+        n, k = config.n_uavs, len(self.offsets)
+        wp, hp = self._padded_shape
+        # Flat index of (copy, UAV) into the padded (B, n, Wp, Hp) maps, and of the copy into (B, Wp, Hp).
+        self._row_base = ((self._batch_index[:, None] * n + np.arange(n)[None, :]) * (wp * hp))[..., None]  # (B, n, 1)
+        self._copy_base = (self._batch_index * (wp * hp))[:, None, None]  # (B, 1, 1)
+        self._noise = np.empty((batch, n, k))
+        self._heading = np.empty((batch, config.n_targets))
         self.t = 0
 
     # ------------------------------------------------------------------ episode
@@ -74,14 +81,13 @@ class BatchedWorld:
         self._move_targets()
         self.t += 1
         t = self.t
-        # 2-3. Sensing areas, neighbours, detections (each copy's own sensor stream).
+        # 2-3. Sensing areas, neighbours, detections (each copy's own sensor stream). Cells are
+        # addressed by flat indices into the padded maps (one gather / scatter per array).
         pad, (wp, hp), (w, h) = self._pad, self._padded_shape, self.shape
         cells = (self.uav_positions + pad)[:, :, None, :] + self.offsets[None, None]  # (B, n, K, 2)
-        cx, cy = cells[..., 0], cells[..., 1]
-        bb = np.broadcast_to(self._batch_index[:, None, None], cx.shape)
-        rows = np.broadcast_to(np.arange(n)[None, :, None], cx.shape)
+        within = cells[..., 0] * hp + cells[..., 1]  # (B, n, K): index inside one padded map
         sensed_padded = np.zeros((self.batch, n, wp, hp), dtype=bool)
-        sensed_padded[bb, rows, cx, cy] = True
+        sensed_padded.reshape(-1)[self._row_base + within] = True
         sensed = sensed_padded[:, :, pad : pad + w, pad : pad + h]
         uav_uav = batched_distance(self.uav_positions, self.uav_positions)
         if c.comm_radius == 0:
@@ -91,10 +97,11 @@ class BatchedWorld:
         target_cells = self.target_cells
         occupied = np.zeros((self.batch, wp, hp), dtype=bool)
         occupied[self._batch_index[:, None], target_cells[..., 0] + pad, target_cells[..., 1] + pad] = True
-        noise = np.stack([rng.random(cx.shape[1:]) for rng in self.sensor_rngs])
-        hit = noise < np.where(occupied[bb, cx, cy], c.p_detect, c.p_false_alarm)
+        for rng, out in zip(self.sensor_rngs, self._noise):
+            rng.random(out=out)
+        hit = self._noise < np.where(occupied.reshape(-1)[self._copy_base + within], c.p_detect, c.p_false_alarm)
         detections_padded = np.zeros((self.batch, n, wp, hp), dtype=bool)
-        detections_padded[bb[hit], rows[hit], cx[hit], cy[hit]] = True
+        detections_padded.reshape(-1)[(self._row_base + within)[hit]] = True
         detections = detections_padded[:, :, pad : pad + w, pad : pad + h]
         # 4. Information update and fusion.
         increments = belief.log_odds_increment(detections, sensed, c.p_detect, c.p_false_alarm)
@@ -122,7 +129,7 @@ class BatchedWorld:
         size = self._template._size
         if c.target_motion == "random_walk":
             heading = np.stack([rng.uniform(0.0, 2.0 * np.pi, c.n_targets) for rng in self.target_rngs])
-            step = np.empty((*heading.shape, 2))
+            step = np.empty((*heading.shape, 2))  # (uniform has no out=; the draws are small)
             np.cos(heading, out=step[..., 0])
             np.sin(heading, out=step[..., 1])
             new = self.target_positions + c.target_speed * step

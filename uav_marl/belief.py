@@ -22,9 +22,10 @@ Q_MAX = 20.0
 
 
 def _check_adjacency(adjacency: np.ndarray) -> np.ndarray:
-    adjacency = np.asarray(adjacency, dtype=bool)
-    if adjacency.ndim < 2 or adjacency.shape[-1] != adjacency.shape[-2] or not np.diagonal(
-            adjacency, axis1=-2, axis2=-1).all():
+    if not (isinstance(adjacency, np.ndarray) and adjacency.dtype == bool):
+        adjacency = np.asarray(adjacency, dtype=bool)
+    if adjacency.ndim < 2 or adjacency.shape[-1] != adjacency.shape[-2] or not adjacency.diagonal(
+            axis1=-2, axis2=-1).all():
         raise ValueError("adjacency must be a square bool array (..., n, n) with a true diagonal")
     return adjacency
 
@@ -61,12 +62,20 @@ def log_odds_increment(
     reported none, 0 outside the sensing area. Clipped to ``+-Q_MAX`` so that ``P_D = 1`` or
     ``P_F = 0`` stay finite.
     """
-    hit, miss = _increment_values(float(p_detect), float(p_false_alarm))
+    table = _increment_table(float(p_detect), float(p_false_alarm))
     sensed = np.asarray(sensed, dtype=bool)
     detected = sensed & np.asarray(detections, dtype=bool)
     # 0 = not sensed, 1 = sensed without detection, 2 = sensed with detection.
     code = sensed.view(np.uint8) + detected.view(np.uint8)
-    return np.take(np.array([0.0, miss, hit]), code)
+    return table[code] if code.size < 4096 else np.take(table, code)
+
+
+@functools.lru_cache(maxsize=64)
+def _increment_table(p_detect: float, p_false_alarm: float) -> np.ndarray:
+    hit, miss = _increment_values(p_detect, p_false_alarm)
+    table = np.array([0.0, miss, hit])
+    table.flags.writeable = False
+    return table
 
 
 def fusion_weights(adjacency: np.ndarray) -> np.ndarray:
@@ -102,8 +111,11 @@ def fuse_search_status(
     table = neighbour_table(adjacency)
     if table.ndim == 2:
         return own[table].max(axis=1)
-    batch = np.arange(len(table)).reshape(-1, 1, 1)
-    return own[batch, table].max(axis=2)
+    batch = np.arange(len(table))[:, None]
+    fused = own[batch, table[..., 0]]
+    for d in range(1, table.shape[-1]):  # the max over at most max_degree neighbours, one at a time
+        np.maximum(fused, own[batch, table[..., d]], out=fused)
+    return fused
 
 
 def fuse_uav_locations(

@@ -6,6 +6,8 @@ Arrays may carry leading batch dimensions (many worlds at once): UAVs and target
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 #: Tolerance of the distance comparisons (cells).
@@ -30,9 +32,16 @@ def exploration_reward(beta: np.ndarray, beta_before: np.ndarray, weight: float)
     return weight * (beta - beta_before)
 
 
+@functools.lru_cache(maxsize=64)
+def _off_diagonal(n: int) -> np.ndarray:
+    mask = ~np.eye(n, dtype=bool)
+    mask.flags.writeable = False
+    return mask
+
+
 def overlap_penalty(uav_uav: np.ndarray, sensing_radius: float, weight: float) -> np.ndarray:
     """(38) ``r3_i = w3 * sum_{j != i: d_ij <= 2 R_s} exp((2 R_s - d_ij) / (2 R_s))`` (a penalty);
     ``uav_uav`` is the ``(n, n)`` distance matrix. A UAV in the same cell counts with ``e^1``."""
     two_rs = 2 * sensing_radius
-    close = (uav_uav <= two_rs + EPS) & ~np.eye(uav_uav.shape[-1], dtype=bool)
+    close = (uav_uav <= two_rs + EPS) & _off_diagonal(uav_uav.shape[-1])
     return weight * np.where(close, np.exp((two_rs - uav_uav) / two_rs), 0.0).sum(axis=-1)

@@ -216,13 +216,18 @@ class World:
 
     def step(self, actions: np.ndarray) -> None:
         """Advance one step with ``actions`` (int array ``(n_uavs,)`` in 0..8), in SPEC.md's order."""
+        if self.timings is None:
+            self._move(actions)
+            self._sense()
+            self._update_maps()
+            self._score()
+            return
         parts = (("motion", self._move, (actions,)), ("sensing+detections", self._sense, ()),
                  ("belief update+fusion", self._update_maps, ()), ("metrics+rewards", self._score, ()))
-        for name, part, args in parts:
-            start = time.perf_counter() if self.timings is not None else 0.0
+        for name, part, args in parts:  # benchmarks/bench_env.py asks for the split
+            start = time.perf_counter()
             part(*args)
-            if self.timings is not None:  # benchmarks/bench_env.py asks for the split
-                self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - start
+            self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - start
 
     def _move(self, actions: np.ndarray) -> None:
         """1. UAVs (an unavailable, off-grid action leaves the UAV where it is) and targets."""
