@@ -45,6 +45,9 @@ def run_cli(*args, cwd):
     (["benchmark", "--methods", "aco", "--scales", "20x20", "--uavs", "2", "--episodes", "1", "--out-dir",
       "/proc/no/such"], "cannot write"),
     (["experiment", "fig6", "--methods", "aco", "--radii", "0", "--out", "f6"], "sensing_radius must be in"),
+    (["train", "--algo", "ippo", "--timesteps", "16", "--out", "/proc/no/such"], "cannot write or read /proc/no"),
+    (["render", "--policy", "aco", "--steps", "2", "--out", "/proc/no/such.gif"], "cannot write or read /proc/no"),
+    (["experiment", "fig5", "--method", "aco", "--out", "/proc/no/such"], "cannot write or read /proc/no"),
 ])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, args, needle):
     result = run_cli(*args, cwd=tmp_path)
@@ -105,6 +108,7 @@ def test_evaluate_writes_rows(tmp_path, monkeypatch):
     out = tmp_path / "e.csv"
     assert main(["evaluate", "--method", "greedy", "--scenario", "train", "--uavs", "2", "3",
                  "--episodes", "2", "--jobs", "1", "--out", str(out)]) == 0
+    assert b"\r" not in out.read_bytes()  # plain \n line ends
     df = pd.read_csv(out)
     assert len(df) == 4 and set(df.n_uavs) == {2, 3} and set(df.method) == {"greedy"}
 
@@ -135,7 +139,8 @@ def test_shipped_models_are_found_from_any_folder(tmp_path):
                      "--jobs", "1", "--out", "e.csv", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     rows = pd.read_csv(tmp_path / "e.csv")
-    assert sorted(rows.run) == [f"seed_{k}" for k in range(5)] and set(rows.action_mode) == {"sample"}
+    assert sorted(r.split("@")[0] for r in rows.run) == [f"seed_{k}" for k in range(5)]
+    assert set(rows.action_mode) == {"sample"} and rows.params.nunique() == 1
     result = run_cli("benchmark", "--quick", "--methods", "random", "ippo", "--scales", "20x20", "--jobs", "1",
                      cwd=tmp_path)
     assert result.returncode == 0, result.stderr

@@ -269,3 +269,27 @@ def test_cartpole_model_is_refused(tmp_path):
     PPO("MlpPolicy", gym.make("CartPole-v1"), n_steps=16, batch_size=16).save(tmp_path / "cartpole.zip")
     with pytest.raises(HarnessError, match="not a uav-marl model"):
         make_predictor("ippo", model=tmp_path / "cartpole.zip")
+
+
+def test_the_cheaper_critic_trains_exactly_like_the_pooling_one():
+    """No pooling layer on the 20x20 grid is an identity removed: same outputs, same gradients, same
+    update (so Fig. 4 is the same with either critic); only the time differs (bench_critic.py)."""
+    from stable_baselines3 import PPO
+
+    from uav_marl import policies
+    from uav_marl.config import get_scenario
+
+    config = get_scenario("train").replace(max_steps=20)
+    params = TrainParams(**TINY)
+    weights = []
+    for pool_always in (True, False):
+        kwargs = policies.policy_kwargs(params, centralised=True)
+        kwargs["critic_extractor_kwargs"]["pool_always"] = pool_always
+        model = PPO(policies.MaskedActorCriticPolicy, make_training_env(config, "mappo", params), seed=0,
+                    policy_kwargs=kwargs, n_steps=params.n_steps, batch_size=params.batch_size, n_epochs=1,
+                    device="cpu")
+        has_pool = any(isinstance(m, torch.nn.AdaptiveAvgPool2d) for m in model.policy.vf_features_extractor.modules())
+        assert has_pool == pool_always
+        model.learn(2 * params.n_envs * config.n_uavs * params.n_steps)
+        weights.append(torch.cat([p.detach().flatten() for p in model.policy.parameters()]))
+    assert torch.equal(weights[0], weights[1])

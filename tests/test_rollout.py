@@ -111,5 +111,5 @@ def test_a_shipped_model_of_each_algorithm_runs_through_the_harness(method):
     assert len(models) == 5, f"results/models/{method} should hold the 5 training seeds"
     rows = run_chunk([EpisodeTask(method, "30x30", 4, 7 + k, model=str(models[0]), overrides={"max_steps": 20})
                       for k in range(2)])
-    assert [r["steps"] for r in rows] == [20, 20] and rows[0]["run"] == models[0].stem
-    assert rows[0]["params"].startswith("model-") and rows[0]["action_mode"] == "sample"
+    assert [r["steps"] for r in rows] == [20, 20] and rows[0]["run"].startswith(models[0].stem + "@")
+    assert rows[0]["params"].startswith("train-") and rows[0]["action_mode"] == "sample"

@@ -65,6 +65,9 @@ def _render(args) -> None:
     agents = [f"uav_{i}" for i in range(config.n_uavs)]
     if args.agent is not None and args.agent not in agents:
         raise UsageError(f"--agent must be one of uav_0..uav_{config.n_uavs - 1}, got {args.agent!r}")
+    from pathlib import Path
+
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)  # an unwritable folder fails before rendering
     task = EpisodeTask(args.policy, args.scenario, config.n_uavs, args.seed, model=args.model,
                        action_mode=args.action_mode)
     predictor = cached_predictor(args.policy, None, args.model)
@@ -124,6 +127,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.func(args)
     except (UsageError, ValueError, TypeError) as exc:  # the library's bad-input errors: one line
         print(f"uav-marl: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output folder that cannot be written, a disk that is full
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"uav-marl: error: cannot write or read{where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("uav-marl: interrupted; rows written so far are kept, rerun to resume", file=sys.stderr)

@@ -77,24 +77,27 @@ def params_tag(params: dict[str, Any] | None) -> str:
 
 
 def model_identity(path: str | Path) -> tuple[str, str]:
-    """``(params, run)`` columns of a learned model: ``model-<hash>`` of its weights (a retrained
-    model gets new rows) and its run name (``seed_<k>`` for shipped models)."""
+    """``(params, run)`` columns of a learned model. ``params`` names the training configuration
+    (``train-<hash of its TrainParams>``; an SB3 zip without its JSON: ``zip-<hash of the file>``),
+    so a method's training seeds pool in the summaries; ``run`` names the model itself
+    (``seed_<k>@<hash of the weights>``), so a retrained model gets new rows."""
     path = Path(path)
     if not path.exists():
         return "model-missing", path.stem
     if path.suffix == ".json":
         try:
             info = json.loads(path.read_text())
-            return "model-" + str(info["sha256"])[:10], path.stem
+            return "train-" + params_tag(info["params"]), f"{path.stem}@{str(info['sha256'])[:8]}"
         except (OSError, ValueError, KeyError, TypeError):
             return "model-unreadable", path.stem
     stat = path.stat()
-    return _file_hash(str(path.resolve()), stat.st_mtime_ns, stat.st_size), path.stem
+    digest = _file_hash(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    return f"zip-{digest}", f"{path.stem}@{digest[:8]}"
 
 
 @functools.lru_cache(maxsize=64)
 def _file_hash(path: str, mtime_ns: int, size: int) -> str:
-    return "model-" + hashlib.sha1(Path(path).read_bytes()).hexdigest()[:10]
+    return hashlib.sha1(Path(path).read_bytes()).hexdigest()[:10]
 
 
 def default_models(method: str) -> list[Path]:
@@ -570,8 +573,9 @@ def write_summary(df, path: str | Path) -> None:
 
 
 def method_label(method: str, params: str, action_mode: str) -> str:
-    label = method if params == "default" or params.startswith("model-") or params == "shipped" else \
-        f"{method} ({params})"
+    """``method``, ``method [mode]`` for learned methods; tuned parameters add their tag."""
+    shipped = params.startswith(("train-", "zip-", "model-"))
+    label = method if params == "default" or shipped else f"{method} ({params})"
     return label if action_mode == NATIVE_MODE else f"{label} [{action_mode}]"
 
 
