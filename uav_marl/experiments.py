@@ -184,10 +184,12 @@ def fig5_snapshots(method: str, seed: int, model: str | None = None, action_mode
     """One episode of ``method`` on the training scenario: the team's maps and the true positions at
     each step of ``steps`` (through the harness's rollout), and the episode's result row."""
     from uav_marl.config import get_scenario
-    from uav_marl.evaluation import EpisodeTask, cached_predictor
+    from uav_marl.evaluation import EpisodeTask, cached_predictor, default_models
     from uav_marl.render import team_maps
     from uav_marl.rollout import run_episodes
 
+    if model is None and registry.get(method).learned and default_models(method):
+        model = str(default_models(method)[0])  # the first shipped seed, recorded in fig5.json
     task = EpisodeTask(method, "train", get_scenario("train").n_uavs, seed, model=model, action_mode=action_mode)
     shots: dict[int, dict] = {}
 
