@@ -56,3 +56,26 @@ def test_reset_options_and_bad_batch():
         batched.reset([0])
     with pytest.raises(ValueError, match="batch must be >= 1"):
         BatchedWorld(config, 0)
+
+
+@pytest.mark.parametrize("variant", [{"tracking_reward": "shared"}, {"exploration_reward": "refresh"},
+                                     {"obs_summary": True}])
+def test_variants_batched_equal_world(variant):
+    config = uav_marl.get_scenario("train").replace(max_steps=30, **variant)
+    seeds = [1, 2]
+    batched = BatchedWorld(config, 2)
+    batched.reset(seeds)
+    worlds = []
+    for s in seeds:
+        w = World(config)
+        w.reset(np.random.SeedSequence(first_episode_entropy(np.random.default_rng(s))))
+        worlds.append(w)
+    rng = np.random.default_rng(0)
+    for _ in range(config.max_steps):
+        actions = np.argmax(rng.random((2, config.n_uavs, 9)) * batched.masks, axis=-1)
+        batched.step(actions)
+        obs = batched.observations()
+        for k, w in enumerate(worlds):
+            w.step(actions[k])
+            np.testing.assert_array_equal(w.rewards, batched.rewards[k])
+            np.testing.assert_allclose(w.observations(), obs[k], rtol=1e-6)

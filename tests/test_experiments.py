@@ -52,3 +52,17 @@ def test_fig5_fig6_and_the_generated_report(tmp_path, monkeypatch):
         assert heading in text
     assert "| acmommt | " in text and "A-CMOMMT and ACO far above Random" in text
     assert "nan" not in text.lower()
+
+
+def test_ablation_trains_each_variant_and_compares_on_fresh_seeds(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "p.json").write_text(json.dumps({"ippo": TINY}))
+    args = ["experiment", "ablation", "--algos", "ippo", "--variants", "paper", "shared", "summary", "--seeds", "0",
+            "--timesteps", "16", "--eval-every", "16", "--eval-episodes", "1", "--jobs", "1", "--params", "p.json",
+            "--out", "abl"]
+    assert main(args) == 0
+    summary = pd.read_csv(tmp_path / "abl" / "summary.csv")
+    assert set(summary.variant) == {"paper", "shared", "summary"} and set(summary.action_mode) >= {"argmax", "sample"}
+    run = json.loads((tmp_path / "abl" / "runs" / "summary" / "train__ippo__0" / "policy.json").read_text())
+    assert run["overrides"] == {"obs_summary": True} and run["obs_channels"] == 5
+    assert (tmp_path / "abl" / "ablation_sample.png").stat().st_size > 10_000

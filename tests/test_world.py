@@ -262,3 +262,47 @@ def test_episode_truncates_at_max_steps():
     assert env.agents == []
     with pytest.raises(RuntimeError, match="reset"):
         env.step({})
+
+
+def test_shared_tracking_reward_divides_a_target_among_its_watchers():
+    start = {"uav_positions": [[5, 5], [5, 5]], "target_positions": [[5.5, 6.5], [15.2, 15.2]]}
+    rewards = {}
+    for mode in ("per_uav", "shared"):
+        env = uav_marl.parallel_env(width=20, height=20, n_uavs=2, n_targets=2, target_speed=0, comm_radius=0,
+                                    tracking_reward=mode)
+        env.reset(seed=0, options=start)
+        env.step({"uav_0": 0, "uav_1": 0})
+        rewards[mode] = env.world.reward_parts[0]
+    rs = 3.0
+    one = 2.0 * (1 + (rs - 1.0) / rs)  # target 0 at distance 1 from both
+    assert rewards["per_uav"].tolist() == pytest.approx([one, one])
+    assert rewards["shared"].tolist() == pytest.approx([one / 2, one / 2])
+
+
+def test_refresh_exploration_reward_pays_for_stale_cells():
+    env = uav_marl.parallel_env(width=20, height=20, n_uavs=1, n_targets=1, exploration_reward="refresh")
+    env.reset(seed=0, options={"uav_positions": [[0, 0]]})
+    env.step({"uav_0": 0})  # a corner: 11 of the 29 disc cells lie on the grid, never seen
+    assert env.world.reward_parts[1][0] == pytest.approx(1.0 * 11 / 29)
+    env.step({"uav_0": 0})  # the same cells, seen one step ago: (2 - 1) / 2 each
+    assert env.world.reward_parts[1][0] == pytest.approx(1.0 * 11 * 0.5 / 29)
+    paper = uav_marl.parallel_env(width=20, height=20, n_uavs=1, n_targets=1)
+    paper.reset(seed=0, options={"uav_positions": [[0, 0]]})
+    paper.step({"uav_0": 0})
+    assert paper.world.reward_parts[1][0] == pytest.approx(11 / 400)  # the paper's (36) at t = 1
+
+
+def test_observation_summary_channels_are_block_means_of_the_whole_maps():
+    from uav_marl.world import block_means
+
+    env = uav_marl.parallel_env(width=21, height=14, n_uavs=2, n_targets=3, obs_summary=True)
+    obs, _ = env.reset(seed=1)
+    for _ in range(5):
+        obs, *_ = env.step({"uav_0": 1, "uav_1": 3})
+    assert env.observation_space("uav_0").shape == (5, 7, 7) and obs["uav_0"].shape == (5, 7, 7)
+    maps = env.cognitive_maps("uav_1")
+    np.testing.assert_allclose(obs["uav_1"][3], block_means(maps["probability"], 7), rtol=1e-6)
+    np.testing.assert_allclose(obs["uav_1"][4], block_means(maps["search_status"] / 5.0, 7), rtol=1e-6)
+    np.testing.assert_allclose(block_means(np.ones((21, 14)), 7), 1.0)
+    with pytest.raises(ValueError, match="obs_summary needs a grid"):
+        uav_marl.ScenarioConfig(width=6, height=20, obs_summary=True)

@@ -17,7 +17,7 @@ import numpy as np
 
 from uav_marl import belief, metrics, rewards
 from uav_marl.config import ScenarioConfig
-from uav_marl.world import MOVES, TeamKnowledge, World, first_episode_entropy
+from uav_marl.world import MOVES, TeamKnowledge, World, block_means, first_episode_entropy, observation_channels
 
 
 def batched_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -104,6 +104,8 @@ class BatchedWorld:
         detections_padded.reshape(-1)[(self._row_base + within)[hit]] = True
         detections = detections_padded[:, :, pad : pad + w, pad : pad + h]
         # 4. Information update and fusion.
+        if c.exploration_reward == "refresh":
+            refresh = rewards.refresh_reward(self.search_status, sensed, t, len(self.offsets), c.w_explore)
         increments = belief.log_odds_increment(detections, sensed, c.p_detect, c.p_false_alarm)
         fused = belief.fuse_log_odds(self.log_odds, increments, self.adjacency, c.decay)
         self.log_odds = np.minimum(np.maximum(fused, -belief.Q_MAX, out=fused), belief.Q_MAX, out=fused)
@@ -113,9 +115,12 @@ class BatchedWorld:
         # 5. Metrics and rewards.
         uav_target = batched_distance(self.uav_positions, target_cells)
         self.target_observed_steps += metrics.observed_targets(uav_target, c.sensing_radius)
-        track = rewards.tracking_reward(uav_target, c.sensing_radius, c.w_track)
+        track = rewards.tracking_reward(uav_target, c.sensing_radius, c.w_track, c.tracking_reward == "shared")
         exploration = rewards.local_exploration(self.search_status, t)
-        explore = rewards.exploration_reward(exploration, self.local_exploration, c.w_explore)
+        if c.exploration_reward == "refresh":
+            explore = refresh
+        else:
+            explore = rewards.exploration_reward(exploration, self.local_exploration, c.w_explore)
         self.local_exploration = exploration
         overlap = rewards.overlap_penalty(uav_uav, c.sensing_radius, c.w_overlap)
         self.rewards = track + explore - overlap
@@ -153,11 +158,14 @@ class BatchedWorld:
         offset = (self._batch_index[:, None] * c.n_uavs + np.arange(c.n_uavs)[None, :]) * c.n_cells
         index = tpl._window_index[cell] + offset[..., None, None]
         inside = tpl._window_inside[cell]
-        obs = np.empty((self.batch, c.n_uavs, 3, c.obs_size, c.obs_size), dtype=np.float32)
+        obs = np.empty((self.batch, c.n_uavs, observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
         q = self.log_odds.reshape(-1)[index]
         obs[:, :, 0] = np.where(inside, 1.0 / (1.0 + np.exp(q)), 0.0)
         obs[:, :, 1] = np.where(inside, self.search_status.reshape(-1)[index] / float(max(self.t, 1)), 1.0)
         obs[:, :, 2] = np.where(inside, self.uav_locations.reshape(-1)[index], 0.0)
+        if c.obs_summary:
+            obs[:, :, 3] = block_means(belief.probability_from_log_odds(self.log_odds), c.obs_size)
+            obs[:, :, 4] = block_means(self.search_status / float(max(self.t, 1)), c.obs_size)
         return obs
 
     def knowledge(self, b: int, observations: np.ndarray | None = None) -> TeamKnowledge:

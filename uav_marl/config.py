@@ -16,6 +16,9 @@ from typing import Any, Mapping
 import numpy as np
 
 TARGET_MOTIONS = ("random_walk", "random_waypoint")
+#: Reward variants beyond the paper; the first of each is the paper's (the default).
+TRACKING_REWARDS = ("per_uav", "shared")
+EXPLORATION_REWARDS = ("difference", "refresh")
 REAL_FIELDS = ("p_detect", "p_false_alarm", "sensing_radius", "comm_radius", "decay", "w_track", "w_explore",
                "w_overlap", "target_speed")
 #: Sizes beyond these cannot fit this suite's dense per-UAV maps on an ordinary machine.
@@ -49,6 +52,16 @@ class ScenarioConfig:
         w_overlap: ``omega_3``, weight of the overlap penalty (38).
         target_speed: ``v_max``, cells per step (0 = static targets).
         target_motion: ``"random_walk"`` (default) or ``"random_waypoint"``.
+        tracking_reward: beyond the paper. ``"per_uav"`` (the paper's (35): every UAV is paid for
+            every target in its disc) or ``"shared"`` (each target's term is divided among the UAVs
+            that have it in their disc, so stacking on one target pays no more than one UAV does).
+        exploration_reward: beyond the paper. ``"difference"`` (the paper's (36): ``w2`` times the
+            change of the UAV's mean search status; it telescopes to at most ``w2`` per episode) or
+            ``"refresh"`` (each step, ``w2`` times the mean staleness ``(t - E)/t`` of the cells in the
+            UAV's disc before it refreshes them: 1 for a disc never seen, 0 for one just seen).
+        obs_summary: beyond the paper. Add two channels to the observation: the UAV's whole fused
+            ``P`` and ``E / t`` maps averaged over an ``obs_size x obs_size`` partition of the grid (a
+            coarse map of where to search that keeps its size on every grid).
     """
 
     width: int = 20
@@ -67,6 +80,9 @@ class ScenarioConfig:
     w_overlap: float = 0.5
     target_speed: float = 0.5
     target_motion: str = "random_walk"
+    tracking_reward: str = "per_uav"
+    exploration_reward: str = "difference"
+    obs_summary: bool = False
 
     def __post_init__(self) -> None:
         for name in ("width", "height", "n_uavs", "n_targets", "max_steps", "obs_size"):
@@ -119,11 +135,16 @@ class ScenarioConfig:
                 f"ScenarioConfig.target_speed must be in [0, {min(self.width, self.height)}] cells per step "
                 f"(the smaller grid side), got {self.target_speed!r}"
             )
-        if self.target_motion not in TARGET_MOTIONS:
-            raise ValueError(
-                f"ScenarioConfig.target_motion must be one of {TARGET_MOTIONS}, "
-                f"got {self.target_motion!r}"
-            )
+        for name, allowed in (("target_motion", TARGET_MOTIONS), ("tracking_reward", TRACKING_REWARDS),
+                              ("exploration_reward", EXPLORATION_REWARDS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"ScenarioConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if not isinstance(self.obs_summary, (bool, np.bool_)):
+            raise ValueError(f"ScenarioConfig.obs_summary must be true or false, got {self.obs_summary!r}")
+        object.__setattr__(self, "obs_summary", bool(self.obs_summary))
+        if self.obs_summary and min(self.width, self.height) < self.obs_size:
+            raise ValueError(f"ScenarioConfig.obs_summary needs a grid at least obs_size = {self.obs_size} wide "
+                             f"and high, got {self.width}x{self.height}")
 
     @property
     def n_cells(self) -> int:

@@ -14,7 +14,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from uav_marl.belief import probability_from_log_odds
 from uav_marl.config import ScenarioConfig, make_config
-from uav_marl.world import N_ACTIONS, TeamKnowledge, World, first_episode_entropy
+from uav_marl.world import N_ACTIONS, TeamKnowledge, World, first_episode_entropy, observation_channels
 
 RENDER_MODES = ("human", "rgb_array")
 
@@ -48,7 +48,7 @@ class UavSearchTrackEnv(ParallelEnv):
         if render_agent is not None and render_agent not in self.agent_name_mapping:
             raise ValueError(f"render_agent must be one of {self.possible_agents} or None")
         self.render_agent = render_agent
-        obs_space = spaces.Box(0.0, 1.0, (3, c.obs_size, c.obs_size), dtype=np.float32)
+        obs_space = spaces.Box(0.0, 1.0, (observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
         self.state_space = spaces.Box(0.0, 1.0, (3, c.width, c.height), dtype=np.float32)

@@ -87,7 +87,8 @@ def model_identity(path: str | Path) -> tuple[str, str]:
     if path.suffix == ".json":
         try:
             info = json.loads(path.read_text())
-            return "train-" + params_tag(info["params"]), f"{path.stem}@{str(info['sha256'])[:8]}"
+            config = {**info["params"], **{f"scenario.{k}": v for k, v in (info.get("overrides") or {}).items()}}
+            return "train-" + params_tag(config), f"{path.stem}@{str(info['sha256'])[:8]}"
         except (OSError, ValueError, KeyError, TypeError):
             return "model-unreadable", path.stem
     stat = path.stat()
@@ -435,17 +436,10 @@ def parallel_map(fn, items: Sequence, jobs: int = 1, initializer=worker_initiali
     results are the same, since every task carries its own seeds. Workers must import this
     package and, for training runs, see the same output folder.
     """
-    address = scheduler_address(scheduler)
-    if address is not None:
-        try:
-            from distributed import Client
-            from distributed import as_completed as dask_completed
-        except ImportError:
-            raise HarnessError("a Dask scheduler needs dask.distributed: pip install 'uav-marl[cluster]'") from None
-        try:
-            client = Client(address, timeout=30)
-        except OSError as exc:
-            raise HarnessError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    client = scheduler if not isinstance(scheduler, (str, type(None))) else connect_scheduler(scheduler)
+    if client is not None:
+        from distributed import as_completed as dask_completed
+
         try:
             futures = client.map(_one_thread_call, [fn] * len(items), list(items), pure=False)
             index = {f.key: k for k, f in enumerate(futures)}

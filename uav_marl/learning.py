@@ -31,6 +31,7 @@ from uav_marl.errors import UsageError
 from uav_marl.paths import models_dir
 from uav_marl.rollout import ACTION_MODES, run_episodes
 from uav_marl.threads import limit_threads
+from uav_marl.world import observation_channels
 
 #: Learning-curve evaluation seeds (fixed, disjoint from the benchmark's and the training's).
 EVAL_SEED_BASE = 20_000
@@ -152,7 +153,9 @@ def policy_predictor(model, algo: str, obs_size: int):
     """The policy of an SB3 model being trained (or loaded) as a batched harness predictor."""
     from uav_marl.policies import PolicyPredictor
 
-    return PolicyPredictor(model.policy, algo, registry.get(algo).recurrent, obs_size, device=model.device)
+    channels = model.observation_space["obs"].shape[0]
+    return PolicyPredictor(model.policy, algo, registry.get(algo).recurrent, obs_size, device=model.device,
+                           channels=channels)
 
 
 EVAL_METRICS = ("mean_uav_return", "observation_rate", "exploration_rate", "colocated_fraction", "distinct_cells",
@@ -528,7 +531,8 @@ def export_run_policy(model, spec: RunSpec, config: ScenarioConfig, params: Trai
 
     method = registry.get(spec.algo)
     meta = {"method": spec.algo, "algo": spec.algo, "recurrent": method.recurrent, "centralised": method.centralised,
-            "obs_size": config.obs_size, "params": dataclasses.asdict(params), "scenario": spec.scenario,
+            "obs_size": config.obs_size, "obs_channels": observation_channels(config),
+            "params": dataclasses.asdict(params), "scenario": spec.scenario, "overrides": dict(spec.overrides),
             "seed": spec.seed, "timesteps_env": spec.timesteps, "run": spec.directory.name, "final_eval": final}
     pt, _ = export_policy(model.policy, spec.directory / "policy", meta)
     return pt

@@ -166,12 +166,12 @@ def policy_kwargs(params, centralised: bool = False, recurrent: bool = False, in
     return kwargs
 
 
-def actor_observation_space(obs_size: int) -> spaces.Dict:
-    """What the actor reads: the ``(3, L_o, L_o)`` window and the 9 action-mask values."""
+def actor_observation_space(obs_size: int, channels: int = 3) -> spaces.Dict:
+    """What the actor reads: the ``(channels, L_o, L_o)`` window and the 9 action-mask values."""
     import numpy as np
 
     return spaces.Dict({
-        "obs": spaces.Box(0.0, 1.0, (3, obs_size, obs_size), dtype=np.float32),
+        "obs": spaces.Box(0.0, 1.0, (channels, obs_size, obs_size), dtype=np.float32),
         "action_mask": spaces.Box(0.0, 1.0, (9,), dtype=np.float32),
     })
 
@@ -185,8 +185,9 @@ class PolicyPredictor:
     """
 
     def __init__(self, policy, method: str, recurrent: bool, obs_size: int, info: dict | None = None,
-                 device: str = "cpu"):
+                 device: str = "cpu", channels: int = 3):
         self.device = resolve_device(device)
+        self.channels = channels
         self.policy = policy.to(self.device)
         self.method = method
         self.recurrent = recurrent
@@ -205,9 +206,9 @@ class PolicyPredictor:
         """``(rows, 9)`` action probabilities (unavailable actions 0) and the next recurrent state."""
         import numpy as np
 
-        if observations.shape[-2:] != (self.obs_size, self.obs_size):
-            raise ValueError(f"{self.method} was trained on {self.obs_size}x{self.obs_size} windows, "
-                             f"got {observations.shape[-2]}x{observations.shape[-1]}")
+        if observations.shape[-3:] != (self.channels, self.obs_size, self.obs_size):
+            raise ValueError(f"{self.method} was trained on {self.channels}x{self.obs_size}x{self.obs_size} "
+                             f"observations (obs_size, obs_summary), got {'x'.join(map(str, observations.shape[-3:]))}")
         obs = {"obs": th.as_tensor(observations, dtype=th.float32, device=self.device),
                "action_mask": th.as_tensor(np.asarray(masks, dtype=np.float32), device=self.device)}
         with th.no_grad():
@@ -304,8 +305,8 @@ def load_policy(path, expect_method: str | None = None, params_class=None, devic
     if hashlib.sha256(data).hexdigest() != info.get("sha256"):
         raise ValueError(f"{pt} does not match {js.name} (SHA-256 differs): damaged or replaced")
     params = (params_class or spec.params_class())(**info["params"])
-    obs_size = int(info["obs_size"])
-    policy = spec.policy_class()(actor_observation_space(obs_size), spaces.Discrete(9), lambda _: 0.0,
+    obs_size, channels = int(info["obs_size"]), int(info.get("obs_channels", 3))
+    policy = spec.policy_class()(actor_observation_space(obs_size, channels), spaces.Discrete(9), lambda _: 0.0,
                                  **policy_kwargs(params, spec.centralised, spec.recurrent, inference=True))
     weights = th.load(io.BytesIO(data), weights_only=True, map_location="cpu")
     if not isinstance(weights, dict):
@@ -321,7 +322,8 @@ def load_policy(path, expect_method: str | None = None, params_class=None, devic
         raise ValueError(f"{pt}: weights do not fit the {spec.name} policy (missing {missing[:3]}, "
                          f"unexpected {unexpected[:3]})")
     policy.set_training_mode(False)
-    return PolicyPredictor(policy, info.get("name", method), spec.recurrent, obs_size, info, device=device)
+    return PolicyPredictor(policy, info.get("name", method), spec.recurrent, obs_size, info, device=device,
+                           channels=channels)
 
 
 def load_sb3_policy(path, method: str, device: str = "cpu") -> PolicyPredictor:
@@ -355,5 +357,6 @@ def load_sb3_policy(path, method: str, device: str = "cpu") -> PolicyPredictor:
         raise ValueError(f"{path} holds {kind} critic, not a {method} model")
     if not isinstance(model.policy, spec.policy_class()):
         raise ValueError(f"{path} holds a {type(model.policy).__name__}, not a {method} policy")
-    obs_size = int(space["obs"].shape[-1])
-    return PolicyPredictor(model.policy, method, spec.recurrent, obs_size, {"model": str(path)}, device=device)
+    channels, obs_size = int(space["obs"].shape[0]), int(space["obs"].shape[-1])
+    return PolicyPredictor(model.policy, method, spec.recurrent, obs_size, {"model": str(path)}, device=device,
+                           channels=channels)

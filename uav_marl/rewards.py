@@ -14,11 +14,26 @@ import numpy as np
 EPS = 1e-9
 
 
-def tracking_reward(uav_target: np.ndarray, sensing_radius: float, weight: float) -> np.ndarray:
-    """(35) ``r1_i = w1 * sum_{k: d_ik <= R_s} (1 + (R_s - d_ik) / R_s)``; ``uav_target`` is ``(n, V)``."""
+def tracking_reward(uav_target: np.ndarray, sensing_radius: float, weight: float, shared: bool = False) -> np.ndarray:
+    """(35) ``r1_i = w1 * sum_{k: d_ik <= R_s} (1 + (R_s - d_ik) / R_s)``; ``uav_target`` is ``(n, V)``.
+
+    ``shared`` (beyond the paper): each target's term is divided by the number of UAVs within
+    ``R_s`` of it, so k UAVs stacked on one target share what one would earn."""
     rs = sensing_radius
     in_range = uav_target <= rs + EPS
-    return weight * np.where(in_range, 1.0 + (rs - uav_target) / rs, 0.0).sum(axis=-1)
+    terms = np.where(in_range, 1.0 + (rs - uav_target) / rs, 0.0)
+    if shared:
+        terms = terms / np.maximum(in_range.sum(axis=-2, keepdims=True), 1)
+    return weight * terms.sum(axis=-1)
+
+
+def refresh_reward(search_status_before: np.ndarray, sensed: np.ndarray, t: int, disc_size: int,
+                   weight: float) -> np.ndarray:
+    """Beyond the paper: ``w2 * sum_{(x,y) in S_i,t} (t - E_i,t-1(x,y)) / t / |S|``, the mean
+    staleness of the cells the UAV refreshes this step (its own map before the update; cells off the
+    grid count 0). 1 per step for a disc never seen, 0 for one seen at the last step."""
+    stale = np.where(sensed, (t - search_status_before) / float(t), 0.0)
+    return weight * stale.sum(axis=(-2, -1)) / float(disc_size)
 
 
 def local_exploration(search_status: np.ndarray, t: int) -> np.ndarray:

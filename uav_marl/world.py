@@ -80,6 +80,21 @@ def _check_positions(value, shape: tuple[int, int], size: tuple[int, int], name:
     return array.astype(np.int64) if integer else array.copy()
 
 
+def observation_channels(config: ScenarioConfig) -> int:
+    """3 (the paper's windows of P, E / t, L), 5 with ``obs_summary``."""
+    return 5 if config.obs_summary else 3
+
+
+def block_means(maps: np.ndarray, size: int) -> np.ndarray:
+    """``(..., W, H)`` maps averaged over a ``size x size`` partition of the grid (blocks as equal as
+    the grid allows): ``(..., size, size)``, the same shape on every grid."""
+    w, h = maps.shape[-2:]
+    ex = np.linspace(0, w, size + 1).round().astype(int)
+    ey = np.linspace(0, h, size + 1).round().astype(int)
+    sums = np.add.reduceat(np.add.reduceat(maps, ex[:-1], axis=-2), ey[:-1], axis=-1)
+    return sums / (np.diff(ex)[:, None] * np.diff(ey)[None, :])
+
+
 @functools.lru_cache(maxsize=64)
 def disc_offsets(radius: float) -> np.ndarray:
     """Integer offsets ``(dx, dy)`` with ``dx^2 + dy^2 <= radius^2`` (29 for radius 3).
@@ -263,6 +278,8 @@ class World:
     def _update_maps(self) -> None:
         """4. Section 4's update and fusion (``uav_marl.belief``), and the global coverage ``F``."""
         c, t, sensed = self.config, self.t, self._sensed
+        if c.exploration_reward == "refresh":  # priced on the UAV's own map before this step's update
+            self._refresh = rewards.refresh_reward(self.search_status, sensed, t, len(self.offsets), c.w_explore)
         increments = belief.log_odds_increment(self._detections, sensed, c.p_detect, c.p_false_alarm)
         fused = belief.fuse_log_odds(self.log_odds, increments, self.adjacency, c.decay)
         self.log_odds = np.minimum(np.maximum(fused, -belief.Q_MAX, out=fused), belief.Q_MAX, out=fused)
@@ -275,9 +292,12 @@ class World:
         c = self.config
         uav_target = pairwise_distance(self.uav_positions, self.target_cells)  # (n, V)
         self.target_observed_steps += metrics.observed_targets(uav_target, c.sensing_radius)
-        track = rewards.tracking_reward(uav_target, c.sensing_radius, c.w_track)
+        track = rewards.tracking_reward(uav_target, c.sensing_radius, c.w_track, c.tracking_reward == "shared")
         exploration = rewards.local_exploration(self.search_status, self.t)
-        explore = rewards.exploration_reward(exploration, self.local_exploration, c.w_explore)
+        if c.exploration_reward == "refresh":
+            explore = self._refresh
+        else:
+            explore = rewards.exploration_reward(exploration, self.local_exploration, c.w_explore)
         self.local_exploration = exploration
         overlap = rewards.overlap_penalty(self._uav_uav, c.sensing_radius, c.w_overlap)
         self.reward_parts = (track, explore, overlap)
@@ -291,11 +311,14 @@ class World:
         cell = self.uav_positions[:, 0] * c.height + self.uav_positions[:, 1]
         index = self._window_index[cell] + (self._uav_index * c.n_cells)[:, None, None]
         inside = self._window_inside[cell]
-        obs = np.empty((c.n_uavs, 3, c.obs_size, c.obs_size), dtype=np.float32)
+        obs = np.empty((c.n_uavs, observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
         q = self.log_odds.reshape(-1)[index]
         obs[:, 0] = np.where(inside, 1.0 / (1.0 + np.exp(q)), 0.0)
         obs[:, 1] = np.where(inside, self.search_status.reshape(-1)[index] / float(max(self.t, 1)), 1.0)
         obs[:, 2] = np.where(inside, self.uav_locations.reshape(-1)[index], 0.0)
+        if c.obs_summary:
+            obs[:, 3] = block_means(self.probability(), c.obs_size)
+            obs[:, 4] = block_means(self.search_status / float(max(self.t, 1)), c.obs_size)
         return obs
 
     def global_state(self) -> np.ndarray:
