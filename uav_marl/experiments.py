@@ -407,6 +407,7 @@ def _ablation(args) -> None:
         path = spec.directory / "final_eval.json"
         if path.exists():
             for mode, m in json.loads(path.read_text()).items():
+                m = {("mean_uav_return" if k == "episode_reward" else k): v for k, v in m.items()}  # 0.1 name
                 rows.append({"variant": variant, "algo": spec.algo, "seed": spec.seed, "action_mode": mode, **m})
     if not rows:
         print("no finished run yet")
