@@ -43,6 +43,7 @@ from uav_marl.evaluation import (
     chunks,
     parallel_map,
     run_chunk,
+    save_figure,
     write_atomic,
 )
 from uav_marl.learning import EvaluationCallback, RunSpec, TrainingStopped, train
@@ -322,7 +323,6 @@ def _plots(study: optuna.Study, pareto: bool, out_dir: Path, metric: str = "sum"
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from optuna.visualization import matplotlib as ovm
 
     plots = {"history.png": lambda: ovm.plot_optimization_history(
@@ -345,10 +345,7 @@ def _plots(study: optuna.Study, pareto: bool, out_dir: Path, metric: str = "sum"
         fig = ax.figure if hasattr(ax, "figure") else ax.flat[0].figure
         fig.set_size_inches(7, 4.5)
         fig.tight_layout()
-        tmp = out_dir / f".{name}.tmp.png"
-        fig.savefig(tmp, dpi=100)
-        plt.close(fig)
-        tmp.replace(out_dir / name)
+        save_figure(fig, out_dir / name)
 
 
 # ---------------------------------------------------------------------------------- command

@@ -17,7 +17,14 @@ from typing import Any
 import numpy as np
 
 from uav_marl import registry
-from uav_marl.evaluation import add_scheduler_flag, load_params_file, parallel_map, stratified_interval, write_atomic
+from uav_marl.evaluation import (
+    add_scheduler_flag,
+    load_params_file,
+    parallel_map,
+    save_figure,
+    stratified_interval,
+    write_atomic,
+)
 from uav_marl.learning import RunSpec, check_train_params, ship_run, train
 from uav_marl.rollout import ACTION_MODES
 
@@ -117,11 +124,7 @@ def plot_fig4(curves, path: Path) -> Path:
                frameon=False, bbox_to_anchor=(0.5, 0.985))
     fig.suptitle("Fig. 4 (training scenario): mean and one standard deviation over seeds", fontsize=10, y=0.999)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)
 
 
 def _report(bar, r: dict[str, Any]) -> None:
@@ -237,12 +240,7 @@ def plot_fig5(shots: dict, info: dict, path: Path) -> Path:
     fig.suptitle(f"Fig. 5: {info['method']} ({info['run']}, {info['action_mode']} actions), training scenario, "
                  f"episode seed {info['seed']}: team view of the fused maps", fontsize=10)
     fig.tight_layout(rect=(0, 0.04, 1, 0.97))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)
 
 
 def _fig5(args) -> None:
@@ -302,12 +300,7 @@ def plot_fig6(summary, path: Path) -> Path:
     fig.suptitle("Fig. 6: training scenario (20x20, 5 UAVs, 7 targets); solid = Com (R_c = 6), dashed = NoCom "
                  "(R_c = 0); bands = 95% bootstrap intervals", fontsize=10)
     fig.tight_layout(rect=(0, 0, 0.87, 0.94))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)
 
 
 def _fig6(args) -> None:
@@ -377,11 +370,7 @@ def plot_ablation(summary, reference: dict[str, float], path: Path, mode: str) -
     axes[0].legend(fontsize=8)
     fig.suptitle(f"Ablation (training scenario, {mode} actions): mean over seeds, bars = 95% intervals", fontsize=10)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)
 
 
 def _ablation(args) -> None:
