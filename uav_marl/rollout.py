@@ -81,7 +81,8 @@ def select_actions(probs: np.ndarray, masks: np.ndarray, mode: str, rng: np.rand
         if cells is None:
             raise ValueError("spread mode needs the UAVs' cells")
         rank = colocated_rank(cells)
-        order = np.argsort(-p, axis=1, kind="stable")  # most probable first, ties to lower index
+        key = np.where(masks.astype(bool), probs, -1.0)  # unavailable actions last, even below p = 0
+        order = np.argsort(-key, axis=1, kind="stable")  # most probable first, ties to lower index
         available = masks.astype(bool).sum(axis=1)
         pick = rank % np.maximum(available, 1)
         return order[np.arange(len(p)), pick]
