@@ -15,9 +15,8 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("config", CASES, ids=["train", "30x30-nocom", "13x8-waypoint"])
-def test_each_copy_equals_world_for_its_seed(config):
-    seeds = [3, 11, 5]
+def batched_and_worlds(config, seeds):
+    """A BatchedWorld and one World per seed, all reset to the episodes of ``seeds``."""
     batched = BatchedWorld(config, len(seeds))
     batched.reset(seeds)
     worlds = []
@@ -25,6 +24,13 @@ def test_each_copy_equals_world_for_its_seed(config):
         w = World(config)
         w.reset(np.random.SeedSequence(first_episode_entropy(np.random.default_rng(s))))
         worlds.append(w)
+    return batched, worlds
+
+
+@pytest.mark.parametrize("config", CASES, ids=["train", "30x30-nocom", "13x8-waypoint"])
+def test_each_copy_equals_world_for_its_seed(config):
+    seeds = [3, 11, 5]
+    batched, worlds = batched_and_worlds(config, seeds)
     rng = np.random.default_rng(0)
     for _ in range(config.max_steps):
         actions = np.argmax(rng.random((len(seeds), config.n_uavs, 9)) * batched.masks, axis=-1)
@@ -62,14 +68,7 @@ def test_reset_options_and_bad_batch():
                                      {"obs_summary": True}])
 def test_variants_batched_equal_world(variant):
     config = uav_marl.get_scenario("train").replace(max_steps=30, **variant)
-    seeds = [1, 2]
-    batched = BatchedWorld(config, 2)
-    batched.reset(seeds)
-    worlds = []
-    for s in seeds:
-        w = World(config)
-        w.reset(np.random.SeedSequence(first_episode_entropy(np.random.default_rng(s))))
-        worlds.append(w)
+    batched, worlds = batched_and_worlds(config, [1, 2])
     rng = np.random.default_rng(0)
     for _ in range(config.max_steps):
         actions = np.argmax(rng.random((2, config.n_uavs, 9)) * batched.masks, axis=-1)

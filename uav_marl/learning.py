@@ -6,8 +6,10 @@ paper; SB3 counts agent transitions (``n_uavs`` per environment step): both are 
 
 A run lives in ``{out}/{scenario}__{algo}__{seed}/``: ``run.json`` (scenario, hyperparameters,
 command line), ``checkpoints/`` (model and normaliser every ``checkpoint_every`` env steps),
-``learning_curve.csv`` (deterministic evaluation on fixed seeds every ``eval_every`` env steps) and
-``model.zip`` when finished. ``resume=True`` continues from the last checkpoint.
+``learning_curve.csv`` (``eval`` rows: the policy on fixed seeds in each action mode every
+``eval_every`` env steps; ``rollout`` rows: the training episodes themselves and the policy's
+entropy) and, when finished, ``model.zip``, ``policy.{pt,json}`` (the shipped format) and
+``final_eval.json``. ``resume=True`` continues from the last checkpoint that loads.
 """
 
 from __future__ import annotations

@@ -1,15 +1,18 @@
 """One policy family for IPPO, MAPPO and their recurrent variants, on SB3's own mechanisms.
 
-- ``WindowCNN``: features extractor over the ``(3, L_o, L_o)`` window (two 3x3 convolutions and a
-  linear layer); the actor always reads it, and so does the critic of IPPO.
+- ``WindowCNN``: features extractor over the ``(C, L_o, L_o)`` window (two 3x3 convolutions and
+  ``fc_layers`` fully connected layers); the actor always reads it, and so does the critic of IPPO.
 - ``StateCNN``: features extractor over the agent-specific global state ``(4, W, H)`` (strided 3x3
-  convolutions, adaptive pooling, a linear layer) for the centralised critic of MAPPO.
+  convolutions, pooling where the grid is larger than 20x20, fully connected layers) for the
+  centralised critic of MAPPO.
 - ``MaskedActorCriticPolicy`` / ``MaskedRecurrentActorCriticPolicy``: SB3's ``MultiInput`` policies
   (sb3-contrib's for the LSTM) with unavailable actions masked in the logits, for acting and for
   training (the mask travels in the observation, so the rollout buffer keeps it), and an optional
   critic extractor of its own class (``critic_extractor_class``) when
-  ``share_features_extractor=False``. Both extractors output ``features_dim`` features; the two
-  fully connected layers of the paper are ``net_arch``.
+  ``share_features_extractor=False``. ``policy_kwargs`` lays out the paper's network (the two fully
+  connected layers inside the extractors, an empty ``net_arch``) or the earlier ``sb3`` layout.
+- ``PolicyPredictor``, ``export_policy`` / ``load_policy`` (weights + JSON, no pickles) and
+  ``load_sb3_policy``: trained policies as batched predictors for the harness.
 """
 
 from __future__ import annotations

@@ -172,8 +172,7 @@ def fig6_section(root: Path) -> list[str]:
             nocom = g[g.comm_radius == 0].sort_values("sensing_radius")[f"{metric}_mean"].to_numpy()
             rises.append("yes" if len(com) > 1 and (np.diff(com) > 0).all() else "no")
             above.append(f"{int((com > nocom).sum())}/{len(com)}" if len(com) == len(nocom) else "-")
-        label = method if mode == "native" else f"{method} [{mode}]"
-        lines.append(f"| {label} | {' / '.join(rises)} | {' / '.join(above)} |")
+        lines.append(f"| {_label(method, mode)} | {' / '.join(rises)} | {' / '.join(above)} |")
     lines += ["", "![Fig. 6](paper/fig6/fig6.png)", "", "Details: [paper/README.md](paper/README.md).", ""]
     return lines
 
@@ -186,7 +185,7 @@ def fig7_section(root: Path) -> list[str]:
     if not path.exists():
         return lines + ["Not run yet (`uav-marl benchmark --out-dir results/benchmark`).", ""]
     s = pd.read_csv(path)
-    s["label"] = [m if a == "native" else f"{m} [{a}]" for m, a in zip(s.method, s.action_mode)]
+    s["label"] = [_label(m, a) for m, a in zip(s.method, s.action_mode)]
     points = s.groupby(["scenario", "n_uavs"])
     n_points = points.ngroups
     obs = s.pivot_table(index=["scenario", "n_uavs"], columns="label", values="observation_rate_mean")
@@ -231,8 +230,7 @@ def fig7_section(root: Path) -> list[str]:
             cells.append(f"{p} / {_fmt(r.observation_rate_std_mean.iloc[0])} [{_fmt(lo)}, {_fmt(hi)}] "
                          f"({_verdict(p, lo, hi)})")
         mode = "native" if rows.empty else rows.action_mode.iloc[0]
-        label = method if mode == "native" else f"{method} [{mode}]"
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        lines.append(f"| {_label(method, mode)} | " + " | ".join(cells) + " |")
     lines += ["", "![Fig. 7](benchmark/fig7.png)", "", "Details: [benchmark/README.md](benchmark/README.md).", ""]
     return lines
 

@@ -150,8 +150,8 @@ def run_episodes(
     """Run the episodes of ``seeds`` with ``predictor``; one result dict per seed, in order.
 
     Up to ``batch`` episodes step together as one ``BatchedWorld``: a policy predictor answers all
-    their UAVs in one forward pass; a team predictor (``predictor`` is then called per episode,
-    or ``make_predictor()`` gives one per episode) decides copy by copy. ``steps`` stops early
+    their UAVs in one forward pass; a team predictor decides copy by copy (a deep copy of it per
+    episode, each reset with that episode's seed). ``steps`` stops early
     (default: the whole episode); ``options`` go to every episode's reset (fixed initial
     positions, Gymnasium's convention). With ``on_step(k, env)`` (called after reset and after
     every step of episode ``k``) or a ``render_mode``, episodes run through the PettingZoo env one
