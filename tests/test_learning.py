@@ -118,6 +118,49 @@ def test_masked_actions_never_sampled():
     assert stored_masks[np.arange(len(taken)), taken].all()
 
 
+@pytest.mark.parametrize("algo", ["ippo", "rmappo"])
+def test_the_mask_is_read_from_the_observation_each_distribution_is_made_from(algo):
+    from uav_marl.world import N_ACTIONS
+
+    params = TrainParams(**TINY)
+    venv = make_training_env(SMALL, algo, params)
+    model = build_model(algo, venv, params, seed=0)
+    policy, recurrent = model.policy, registry.get(algo).recurrent
+    rng = np.random.default_rng(1)
+    obs = {key: rng.random((4, *space.shape)).astype(np.float32) for key, space in policy.observation_space.items()}
+    n = 4
+    extra = ()
+    if recurrent:
+        shape = (policy.lstm_actor.num_layers, n, policy.lstm_actor.hidden_size)
+        extra = ((torch.zeros(shape), torch.zeros(shape)), torch.ones(n))
+        lstm_states = type("States", (), {"pi": extra[0], "vf": extra[0]})()
+
+    def masked(mask):
+        tensor_obs, _ = policy.obs_to_tensor({**obs, "action_mask": mask})
+        with torch.no_grad():
+            dist = policy.get_distribution(tensor_obs, *extra)
+            dist = dist[0] if recurrent else dist
+            actions = torch.zeros(n, dtype=torch.long)  # action 0: allowed in `a`, not in `b`
+            if recurrent:
+                _, log_prob, _ = policy.evaluate_actions(tensor_obs, actions, lstm_states, extra[1])
+                forward = policy.forward(tensor_obs, lstm_states, extra[1])
+            else:
+                _, log_prob, _ = policy.evaluate_actions(tensor_obs, actions)
+                forward = policy.forward(tensor_obs)
+        return dist.distribution.probs.numpy(), log_prob.numpy(), forward[0].numpy()
+
+    a = np.zeros((n, N_ACTIONS), np.float32)
+    a[:, 0] = 1
+    b = 1 - a
+    probs_a, logp_a, act_a = masked(a)
+    probs_b, logp_b, act_b = masked(b)  # no mask left over from the call before
+    assert np.allclose(probs_a[:, 0], 1) and probs_b[:, 0].max() < 1e-12
+    assert np.allclose(logp_a, 0, atol=1e-6) and logp_b.max() < -1e6
+    assert (act_a == 0).all() and (act_b != 0).all()
+    with pytest.raises(RuntimeError, match="action_mask"):
+        policy._get_action_dist_from_latent(torch.zeros(n, params.hidden))
+
+
 @pytest.mark.parametrize("algo", ALGORITHMS)
 def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
     spec = RunSpec(algo, "train", seed=1, timesteps=40, out=str(tmp_path), params=dict(TINY),

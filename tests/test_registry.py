@@ -71,11 +71,48 @@ def test_entries_say_what_each_method_is():
         else:
             assert spec.make_predictor().predict
     assert registry.names("heuristic")[:3] == ("random", "acmommt", "aco")
-    assert set(registry.names("learned")) == {"ippo", "rippo", "mappo", "rmappo"}
-    assert {n for n in registry.names() if registry.get(n).centralised} == {"mappo", "rmappo"}
+    assert registry.names("learned", variants=False) == ("ippo", "rippo", "mappo", "rmappo")
+    assert {registry.get(n).variant_of for n in registry.names("learned", variants=True)} <= {None, "mappo"}
+    assert {n for n in registry.names(variants=False) if registry.get(n).centralised} == {"mappo", "rmappo"}
+
+
+@pytest.fixture
+def variant():
+    registry.register("mappo-x", variant_of="mappo", defaults={"ent_coef": 0.02},
+                      overrides={"tracking_reward": "shared", "obs_summary": True})
+    registry.register("mappo-xx", variant_of="mappo-x", defaults={"hidden": 32}, overrides={"w_overlap": 1.0})
+    yield registry.get("mappo-xx")
+    registry.unregister("mappo-xx")
+    registry.unregister("mappo-x")
+
+
+def test_a_variant_is_one_registration_over_its_base(variant):
+    from uav_marl.evaluation import EpisodeTask
+    from uav_marl.learning import RunSpec
+
+    base = registry.get("mappo")
+    assert (variant.algorithm, variant.policy, variant.centralised, variant.recurrent, variant.sampler) == \
+        (base.algorithm, base.policy, base.centralised, base.recurrent, base.sampler)
+    assert dict(variant.defaults) == {"ent_coef": 0.02, "hidden": 32}
+    params = variant.make_params({"hidden": 128})
+    assert (params.ent_coef, params.hidden) == (0.02, 128)
+    assert "mappo-xx" in registry.names("learned") and "mappo-xx" not in registry.names("learned", variants=False)
+    # Trained under every override; evaluated with what it observes, but the scenario's reward.
+    train = RunSpec("mappo-xx", "train", overrides={"max_steps": 10}).config()
+    assert (train.tracking_reward, train.obs_summary, train.w_overlap, train.max_steps) == ("shared", True, 1.0, 10)
+    run = EpisodeTask("mappo-xx", "30x30", 4, 1).config()
+    assert (run.tracking_reward, run.obs_summary, run.w_overlap) == ("per_uav", True, 0.5)
+    assert (run.width, run.n_uavs) == (30, 4)
 
 
 def test_bad_registrations_are_refused():
+    with pytest.raises(TypeError, match="method 'x3': overrides: .*tracking_rewards"):
+        registry.register("x3", variant_of="mappo", overrides={"tracking_rewards": "shared"})
+    with pytest.raises(ValueError, match="method 'x4': overrides: .*tracking_reward must be one of"):
+        registry.register("x4", variant_of="mappo", overrides={"tracking_reward": "all"})
+    with pytest.raises(ValueError, match="unknown method 'nope'"):
+        registry.register("x5", variant_of="nope")
+    assert not {"x3", "x4", "x5"} & set(registry.names())
     with pytest.raises(ValueError, match="already registered"):
         registry.register("aco", kind="heuristic", predictor=object, params=object, sampler=print)
     with pytest.raises(ValueError, match="kind must be one of"):

@@ -13,7 +13,8 @@ import optuna
 
 
 def sample_ppo_params(trial: optuna.Trial) -> dict[str, Any]:
-    """PPO-family hyperparameters, shared by ippo, rippo, mappo, rmappo."""
+    """PPO-family hyperparameters, shared by the learned methods (the paper layout's widths:
+    ``features_dim`` is read by ``layout="sb3"`` only, so it is not searched)."""
     n_steps = trial.suggest_categorical("n_steps", [25, 50, 100])
     return {
         "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
@@ -21,12 +22,12 @@ def sample_ppo_params(trial: optuna.Trial) -> dict[str, Any]:
         "batch_size": trial.suggest_categorical("batch_size", [500, 1000, 2000]),
         "n_epochs": trial.suggest_int("n_epochs", 3, 10),
         "gamma": trial.suggest_categorical("gamma", [0.95, 0.98, 0.99, 0.995]),
-        "gae_lambda": trial.suggest_float("gae_lambda", 0.9, 0.99),
+        "gae_lambda": trial.suggest_float("gae_lambda", 0.9, 1.0),  # 1.0: the paper's (29)
         "clip_range": trial.suggest_float("clip_range", 0.1, 0.3),
         "ent_coef": trial.suggest_float("ent_coef", 1e-4, 5e-2, log=True),
         "max_grad_norm": trial.suggest_categorical("max_grad_norm", [0.5, 1.0, 10.0]),
         "hidden": trial.suggest_categorical("hidden", [32, 64, 128]),
-        "features_dim": trial.suggest_categorical("features_dim", [64, 128]),
+        "channels": trial.suggest_categorical("channels", [16, 32]),
         "normalize_reward": trial.suggest_categorical("normalize_reward", [True, False]),
     }
 

@@ -179,7 +179,7 @@ class Objective:
 
         spec = RunSpec(self.method, "train", seed=trial.number, timesteps=self.timesteps,
                        out=str(self.out_dir / "runs" / f"trial_{trial.number:04d}"), params=params,
-                       eval_every=self.eval_every, eval_episodes=3, final_eval_episodes=1,
+                       eval_every=self.eval_every, eval_episodes=self.episodes, final_eval_episodes=1,
                        checkpoint_every=self.eval_every, eval_modes=(self.action_mode,))
         try:
             train(spec, resume=True, progress=False, threads=1, evaluation_class=TrialEvalCallback,

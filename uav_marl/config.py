@@ -19,6 +19,9 @@ TARGET_MOTIONS = ("random_walk", "random_waypoint")
 #: Reward variants beyond the paper; the first of each is the paper's (the default).
 TRACKING_REWARDS = ("per_uav", "shared")
 EXPLORATION_REWARDS = ("difference", "refresh")
+#: Fields read only by the reward (35)-(38): they change what a learner is paid, not the world or
+#: what a UAV observes, so a method's training variant of them does not apply when it is evaluated.
+REWARD_FIELDS = ("w_track", "w_explore", "w_overlap", "tracking_reward", "exploration_reward")
 REAL_FIELDS = ("p_detect", "p_false_alarm", "sensing_radius", "comm_radius", "decay", "w_track", "w_explore",
                "w_overlap", "target_speed")
 #: Sizes beyond these cannot fit this suite's dense per-UAV maps on an ordinary machine.

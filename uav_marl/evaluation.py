@@ -198,8 +198,11 @@ class EpisodeTask:
         return params_tag(self.params), "-"
 
     def config(self) -> ScenarioConfig:
+        """The scenario, then what the method observes under its variant (``eval_overrides``), then
+        the task's ``overrides``."""
+        overrides = {**registry.get(self.method).eval_overrides(), **self.overrides}
         config = get_scenario(self.scenario, self.n_uavs)
-        return config.replace(**self.overrides) if self.overrides else config
+        return config.replace(**overrides) if overrides else config
 
     @property
     def key(self) -> tuple[str, ...]:

@@ -446,7 +446,8 @@ def _paper(args) -> None:
 
     def fig4() -> None:
         if args.train:
-            ns = argparse.Namespace(algos=list(registry.names("learned")) if not quick else ["ippo", "mappo"],
+            paper_algos = list(registry.names("learned", variants=False))
+            ns = argparse.Namespace(algos=paper_algos if not quick else ["ippo", "mappo"],
                                     seeds=[0, 1, 2, 3, 4] if not quick else [0],
                                     timesteps=100_000 if not quick else 3_200,
                                     eval_every=10_000 if not quick else 1_600,
@@ -504,7 +505,8 @@ def add_commands(sub) -> None:
                         description="Fig. 4: train each learned method on several seeds, collect the curves.",
                         epilog="example: uav-marl experiment convergence --jobs 2 --ship")
     learned = registry.names("learned")
-    c.add_argument("--algos", nargs="+", default=list(learned), choices=learned)
+    c.add_argument("--algos", nargs="+", default=list(registry.names("learned", variants=False)), choices=learned,
+                   help="learned methods (default: those that are no variant, the paper's four)")
     c.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     c.add_argument("--timesteps", type=int, default=100_000, help="environment steps per run")
     c.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")

@@ -219,8 +219,10 @@ class RunSpec:
         return Path(self.out) / run_name(self.scenario, self.algo, self.seed)
 
     def config(self) -> ScenarioConfig:
+        """The scenario, then the method's ``overrides`` (its training variant), then the run's."""
+        overrides = {**registry.get(self.algo).overrides, **self.overrides}
         config = get_scenario(self.scenario)
-        return config.replace(**self.overrides) if self.overrides else config
+        return config.replace(**overrides) if overrides else config
 
 
 def _mean(values) -> float:

@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import torch as th
@@ -31,7 +32,7 @@ MASKED_LOGIT = -1e8
 
 class WindowCNN(BaseFeaturesExtractor):
     """Reads ``obs["obs"]`` (3, L_o, L_o): two 3x3 convolutions, then ``fc_layers`` fully
-    connected layers of ``features_dim`` units; keeps ``obs["action_mask"]`` for the masked policy.
+    connected layers of ``features_dim`` units (the action mask is the policy's to read).
 
     With ``fc_layers=2`` and an empty ``net_arch`` this is the paper's network (CNN, two fully
     connected layers, then the softmax or, for the recurrent variants, the recurrent layer).
@@ -49,10 +50,8 @@ class WindowCNN(BaseFeaturesExtractor):
         with th.no_grad():
             n_flat = self.cnn(th.zeros(1, c, w, h)).shape[1]
         self.linear = _fully_connected(n_flat, features_dim, fc_layers)
-        self.action_mask: th.Tensor | None = None
 
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        self.action_mask = observations.get("action_mask")
         return self.linear(self.cnn(observations["obs"]))
 
 
@@ -90,8 +89,16 @@ class StateCNN(BaseFeaturesExtractor):
 
 
 class _MaskedLogits:
-    """Mixin: masks the logits with the action mask the actor's extractor just read, and gives the
-    critic an extractor of its own class (``critic_extractor_class``) when features are not shared.
+    """Mixin: masks the logits with the observation's action mask, and gives the critic an
+    extractor of its own class (``critic_extractor_class``) when features are not shared.
+
+    SB3 makes the action distribution in ``forward``, ``evaluate_actions`` and
+    ``get_distribution`` (``_predict`` goes through ``get_distribution``), each from the observation
+    it is given, and hands ``_get_action_dist_from_latent`` only the latent. So those three public
+    methods open the observation's ``action_mask`` for the duration of the call (``_masking``) and
+    ``_get_action_dist_from_latent`` applies it; their bodies stay SB3's (and sb3-contrib's, whose
+    recurrent signatures pass through ``*args``). Outside them there is no mask, and a distribution
+    asked for there raises instead of silently allowing every action.
 
     The critic's extractor is set in ``_build``, where SB3 builds the networks and the optimizer.
     """
@@ -117,11 +124,34 @@ class _MaskedLogits:
         data.update(critic_extractor_class=cls, critic_extractor_kwargs=kwargs)
         return data
 
+    @contextlib.contextmanager
+    def _masking(self, obs):
+        outer = getattr(self, "_action_mask", None)  # get_distribution inside _predict: same mask
+        self._action_mask = obs["action_mask"]
+        try:
+            yield
+        finally:
+            self._action_mask = outer
+
+    def forward(self, obs, *args, **kwargs):
+        with self._masking(obs):
+            return super().forward(obs, *args, **kwargs)
+
+    def evaluate_actions(self, obs, *args, **kwargs):
+        with self._masking(obs):
+            return super().evaluate_actions(obs, *args, **kwargs)
+
+    def get_distribution(self, obs, *args, **kwargs):
+        with self._masking(obs):
+            return super().get_distribution(obs, *args, **kwargs)
+
     def _get_action_dist_from_latent(self, latent_pi: th.Tensor):
+        mask = getattr(self, "_action_mask", None)
+        if mask is None:
+            raise RuntimeError("the masked policy makes its action distribution in forward, evaluate_actions "
+                               "or get_distribution, which read the observation's action_mask")
         logits = self.action_net(latent_pi)
-        mask = self.pi_features_extractor.action_mask
-        if mask is not None:
-            logits = th.where(mask > 0.5, logits, th.full_like(logits, MASKED_LOGIT))
+        logits = th.where(mask > 0.5, logits, th.full_like(logits, MASKED_LOGIT))
         return self.action_dist.proba_distribution(action_logits=logits)
 
 

@@ -15,8 +15,9 @@ parametrisation all come from here. Adding a method::
     register("my-ctrl", kind="heuristic", predictor="my_pkg.ctrl:MyController",
              params="my_pkg.ctrl:MyParams", sampler="my_pkg.ctrl:sample_params")
 
-A variant of a learned algorithm is one registration with other parameter ``defaults``
-(see the README's "Adding your own method"). Modules named in the environment variable
+A variant of a method is one registration: ``register("mappo-x", variant_of="mappo", defaults={...},
+overrides={...})`` takes everything else from the base entry (see the README's "Adding your own
+method"). Modules named in the environment variable
 ``UAV_MARL_PLUGINS`` (comma-separated) are imported after the built-ins, so their registrations
 reach the command line and its worker processes.
 """
@@ -27,6 +28,8 @@ import dataclasses
 import importlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
+
+from uav_marl.config import REWARD_FIELDS, ScenarioConfig
 
 KINDS = ("heuristic", "learned")
 
@@ -60,6 +63,12 @@ class MethodSpec:
         centralised: learned: the critic reads the global state (MAPPO) instead of the window.
         recurrent: learned: the policy carries a recurrent state between steps.
         defaults: parameter values this entry sets over the parameter class's defaults (a variant).
+        overrides: ``ScenarioConfig`` fields this method is trained under (beyond the paper: e.g.
+            ``{"tracking_reward": "shared"}``). When it is *evaluated*, only the fields that shape
+            what it observes apply (``eval_overrides``): the reward fields (``config.REWARD_FIELDS``)
+            stay the scenario's, so every method's rows report the same (the paper's) return.
+        variant_of: the entry this one is a variant of (``None`` for a method of its own); the paper
+            experiments (Fig. 4) run the learned methods that are no variant.
         cost: relative training cost, for scheduling the longest runs first.
         description: one line for ``--help`` and the README.
     """
@@ -74,6 +83,8 @@ class MethodSpec:
     centralised: bool = False
     recurrent: bool = False
     defaults: Mapping[str, Any] = field(default_factory=dict)
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    variant_of: str | None = None
     cost: float = 1.0
     description: str = ""
 
@@ -87,6 +98,11 @@ class MethodSpec:
             raise ValueError(f"heuristic method {self.name!r} needs a predictor (its controller class)")
         if self.kind == "learned" and (self.algorithm is None or self.policy is None):
             raise ValueError(f"learned method {self.name!r} needs an algorithm and a policy class")
+        if self.overrides:
+            try:
+                ScenarioConfig().replace(**self.overrides)
+            except (TypeError, ValueError) as exc:
+                raise type(exc)(f"method {self.name!r}: overrides: {exc}") from None
 
     @property
     def learned(self) -> bool:
@@ -111,6 +127,10 @@ class MethodSpec:
         """
         merged = {**self.defaults, **dict(values or {})}
         return build_dataclass(self.params_class(), merged, owner=self.name)
+
+    def eval_overrides(self) -> dict[str, Any]:
+        """The ``overrides`` that apply when the method is evaluated: all but the reward fields."""
+        return {k: v for k, v in self.overrides.items() if k not in REWARD_FIELDS}
 
     def make_predictor(self, params: Mapping[str, Any] | None = None):
         """A heuristic's controller (learned methods are loaded with ``uav_marl.policies``)."""
@@ -154,9 +174,19 @@ REGISTRY: dict[str, MethodSpec] = {}
 
 
 def register(name: str, **fields: Any) -> MethodSpec:
-    """Add a method (``MethodSpec`` fields as keywords); a name already taken raises ``ValueError``."""
+    """Add a method (``MethodSpec`` fields as keywords); a name already taken raises ``ValueError``.
+
+    With ``variant_of=BASE`` the fields not given are BASE's, and ``defaults`` / ``overrides`` are
+    laid over BASE's (a variant of a variant keeps both layers)."""
     if name in REGISTRY:
         raise ValueError(f"method {name!r} is already registered")
+    base_name = fields.get("variant_of")
+    if base_name is not None:
+        base = get(base_name)
+        fields["defaults"] = {**base.defaults, **dict(fields.get("defaults") or {})}
+        fields["overrides"] = {**base.overrides, **dict(fields.get("overrides") or {})}
+        fields = {**{f.name: getattr(base, f.name) for f in dataclasses.fields(MethodSpec) if f.name != "name"},
+                  "description": f"variant of {base_name}", **fields}
     spec = MethodSpec(name=name, **fields)
     REGISTRY[name] = spec
     return spec
@@ -175,11 +205,13 @@ def get(name: str) -> MethodSpec:
         raise ValueError(f"unknown method {name!r}; choose from {', '.join(REGISTRY)}") from None
 
 
-def names(kind: str | None = None) -> tuple[str, ...]:
-    """Registered method names in registration order, optionally of one kind."""
+def names(kind: str | None = None, variants: bool = True) -> tuple[str, ...]:
+    """Registered method names in registration order, optionally of one kind; ``variants=False``
+    leaves out the entries registered as a variant of another."""
     if kind is not None and kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
-    return tuple(n for n, s in REGISTRY.items() if kind is None or s.kind == kind)
+    return tuple(n for n, s in REGISTRY.items()
+                 if (kind is None or s.kind == kind) and (variants or s.variant_of is None))
 
 
 # ---------------------------------------------------------------------------------- built-ins
@@ -213,6 +245,13 @@ for _name, _algo, _policy, _central, _recurrent, _cost, _text in _LEARNED:
     register(_name, kind="learned", params="uav_marl.learning:TrainParams",
              sampler="tuning.samplers:sample_ppo_params", algorithm=_algo, policy=_policy,
              centralised=_central, recurrent=_recurrent, cost=_cost, description=_text)
+
+# Beyond the paper (issue 12), with the paper's PPO settings: the ablation's best combination for
+# MAPPO (``results/ablations``), each target's tracking reward shared among the UAVs that observe it
+# and exploration paid per step for the stale cells a UAV refreshes. Tuned in ``results/tuning``.
+register("mappo-shared-refresh", variant_of="mappo",
+         overrides={"tracking_reward": "shared", "exploration_reward": "refresh"},
+         description="MAPPO trained on the shared tracking and the refresh exploration reward (beyond the paper)")
 
 
 def load_plugins(names: str | None = None) -> None:
