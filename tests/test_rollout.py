@@ -8,6 +8,7 @@ import torch
 from uav_marl import ScenarioConfig, registry
 from uav_marl.evaluation import EpisodeTask, make_predictor, read_rows, run_tasks, summarize
 from uav_marl.learning import TrainParams, build_model, make_training_env, policy_predictor
+from uav_marl.paths import shipped_models
 from uav_marl.rollout import colocated_rank, run_episodes, select_actions
 
 TINY = dict(n_envs=2, n_steps=8, batch_size=16, n_epochs=1, features_dim=16, channels=4, hidden=8, lstm_hidden=8)
@@ -103,12 +104,14 @@ def test_action_mode_is_recorded_and_never_mixed(tmp_path):
     assert run_tasks(tasks, out) == 0  # keys include the mode: nothing reruns
 
 
-@pytest.mark.parametrize("method", registry.names("learned"))
+@pytest.mark.parametrize("method", [m for m in registry.names("learned")
+                                    if registry.get(m).variant_of is None or shipped_models(m)])
 def test_a_shipped_model_of_each_algorithm_runs_through_the_harness(method):
     from uav_marl.evaluation import default_models, run_chunk
 
     models = default_models(method)
-    assert len(models) == 5, f"results/models/{method} should hold the 5 training seeds"
+    seeds = 3 if registry.get(method).variant_of else 5
+    assert len(models) >= seeds, f"results/models/{method} should hold {seeds} training seeds or more"
     rows = run_chunk([EpisodeTask(method, "30x30", 4, 7 + k, model=str(models[0]), overrides={"max_steps": 20})
                       for k in range(2)])
     assert [r["steps"] for r in rows] == [20, 20] and rows[0]["run"].startswith(models[0].stem + "@")

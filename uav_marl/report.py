@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uav_marl import registry
 from uav_marl.paths import results_dir
 
 #: SPEC.md's "Results to reproduce": Fig. 4's end values, Table 4.
@@ -214,6 +215,16 @@ def fig7_section(root: Path) -> list[str]:
         lines.append(f"| Random explores most | Random highest at {int((top == 'random').sum())} of {n_points} "
                      f"(most often highest: {top.value_counts().idxmax()}) | "
                      f"{'reproduced' if (top == 'random').sum() > n_points / 2 else 'differs'} |")
+    variants = [c for c in learned if _is_variant(c.split(" ")[0])]
+    if variants and {"acmommt", "aco"} <= set(obs.columns):
+        lines += ["", "Beyond the paper: the registered variants against the paper's heuristics at the "
+                  f"{n_points} points (points where the variant's mean is at or above the heuristic's):", "",
+                  "| method | observation >= A-CMOMMT | observation >= ACO | exploration >= A-CMOMMT | "
+                  "exploration >= ACO |", "|---|---|---|---|---|"]
+        for v in variants:
+            lines.append(f"| {v} | " + " | ".join(
+                f"{int((table[v] >= table[h]).sum())} of {n_points}"
+                for table in (obs, expl) for h in ("acmommt", "aco")) + " |")
     lines += ["", "Table 4 (std over targets of the per-target observation rate, 20x20 / 10 targets), paper / ours "
               "[95% interval]:", "", "| method | 4 UAVs | 6 UAVs | 8 UAVs | 10 UAVs |", "|---|---|---|---|---|"]
     for method, paper in PAPER_TABLE4.items():
@@ -233,6 +244,13 @@ def fig7_section(root: Path) -> list[str]:
         lines.append(f"| {_label(method, mode)} | " + " | ".join(cells) + " |")
     lines += ["", "![Fig. 7](benchmark/fig7.png)", "", "Details: [benchmark/README.md](benchmark/README.md).", ""]
     return lines
+
+
+def _is_variant(method: str) -> bool:
+    try:
+        return registry.get(method).variant_of is not None
+    except ValueError:  # a plugin's method that is not loaded now
+        return False
 
 
 def fig5_section(root: Path) -> list[str]:
