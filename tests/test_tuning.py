@@ -212,3 +212,23 @@ def test_postgres_study_from_two_processes(tmp_path):
     password = os.environ.get("UAV_MARL_DB_PASSWORD")
     if password:
         assert password not in r.stdout + r.stderr
+
+
+def test_learned_trials_are_not_pruned_in_the_first_third_of_their_budget(tmp_path):
+    from tuning.study import Objective, create_study
+
+    objective = Objective("mappo", "train", [5], 2, "sum", False, 10, timesteps=30_000, eval_every=5_000,
+                          out_dir=tmp_path)
+    assert objective.warmup_steps == 10_000
+    assert Objective("aco", "train", [5], 2, "sum", False, 10, 30_000, 5_000, tmp_path).warmup_steps == 0
+    study = create_study(None, "warmup", False, objective.warmup_steps)
+    for _ in range(3):  # the median rule starts after 3 finished trials
+        trial = study.ask()
+        for step in (5_000, 10_000, 15_000):
+            trial.report(1.0, step)
+        study.tell(trial, 1.0)
+    trial = study.ask()
+    trial.report(0.1, 5_000)
+    assert not trial.should_prune()  # far below the median, but inside the warm-up
+    trial.report(0.1, 10_000)
+    assert trial.should_prune()

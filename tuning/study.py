@@ -137,6 +137,7 @@ class Objective:
         self.action_mode = action_mode if self.spec.learned else None
         self.metric, self.pareto, self.n_trials = metric, pareto, n_trials
         self.timesteps, self.eval_every, self.out_dir = timesteps, eval_every, out_dir
+        self.warmup_steps = timesteps // 3 if self.spec.learned else 0
 
     def _guard(self, trial: optuna.Trial) -> None:
         """Stop a trial that would take the study past ``n_trials``."""
@@ -208,9 +209,12 @@ class TrialEvalCallback(EvaluationCallback):
 
 
 # ---------------------------------------------------------------------------------- workers
-def create_study(storage, name: str, pareto: bool) -> optuna.Study:
+def create_study(storage, name: str, pareto: bool, warmup_steps: int = 0) -> optuna.Study:
+    """The study (created or loaded). Its pruner is rl-baselines3-zoo's: the median rule after 3
+    trials, not before ``warmup_steps`` (a third of a learned method's budget: early RL curves
+    cross). The pruner is not part of the stored study, so a rerun may change it."""
     directions = ["maximize", "maximize"] if pareto else ["maximize"]
-    pruner = optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1)
+    pruner = optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=warmup_steps)
     try:
         study = optuna.create_study(storage=storage, study_name=name, directions=directions, pruner=pruner,
                                     sampler=optuna.samplers.TPESampler(seed=None), load_if_exists=True)
@@ -235,7 +239,7 @@ def worker(url: str, name: str, objective: Objective, heartbeat: int, show_progr
     """Run trials until the study has ``objective.n_trials`` finished ones; returns trials run here."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = open_storage(url, heartbeat)
-    study = create_study(storage, name, objective.pareto)
+    study = create_study(storage, name, objective.pareto, objective.warmup_steps)
     ran = 0
     bar = None
     if show_progress:
