@@ -252,6 +252,24 @@ for _name, _algo, _policy, _central, _recurrent, _cost, _text in _LEARNED:
 register("mappo-shared-refresh", variant_of="mappo",
          overrides={"tracking_reward": "shared", "exploration_reward": "refresh"},
          description="MAPPO trained on the shared tracking and the refresh exploration reward (beyond the paper)")
+# Its best trial (mappo-shared-refresh__train__sum, trial 22: 40 finished trials x 5x10^4 steps,
+# ``results/tuning/README.md``), trained longer on 3 seeds and shipped in ``results/models/mappo-tuned``.
+TUNED_MAPPO = {
+    "learning_rate": 0.00035020462063441654,
+    "n_steps": 50,
+    "batch_size": 2000,
+    "n_epochs": 10,
+    "gamma": 0.99,
+    "gae_lambda": 0.932680162161442,
+    "clip_range": 0.25749741273883825,
+    "ent_coef": 0.0011596655556264765,
+    "max_grad_norm": 10.0,
+    "hidden": 128,
+    "channels": 16,
+    "normalize_reward": True,
+}
+register("mappo-tuned", variant_of="mappo-shared-refresh", defaults=TUNED_MAPPO,
+         description="mappo-shared-refresh with the tuning study's best PPO settings (beyond the paper)")
 
 
 def load_plugins(names: str | None = None) -> None:
