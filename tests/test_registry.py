@@ -72,7 +72,11 @@ def test_entries_say_what_each_method_is():
             assert spec.make_predictor().predict
     assert registry.names("heuristic")[:3] == ("random", "acmommt", "aco")
     assert registry.names("learned", variants=False) == ("ippo", "rippo", "mappo", "rmappo")
-    assert {registry.get(n).variant_of for n in registry.names("learned", variants=True)} <= {None, "mappo"}
+    for name in registry.names():  # a variant's base is registered before it, and of its kind
+        base = registry.get(name).variant_of
+        if base is not None:
+            assert registry.names().index(base) < registry.names().index(name)
+            assert registry.get(base).kind == registry.get(name).kind
     assert {n for n in registry.names(variants=False) if registry.get(n).centralised} == {"mappo", "rmappo"}
 
 
@@ -151,3 +155,13 @@ def test_plugin_reaches_a_fresh_command_line(toy, tmp_path):
                             capture_output=True, text=True, env=env, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert pd.read_csv(tmp_path / "e.csv").method.tolist() == [toy]
+
+
+def test_the_tuned_method_carries_the_committed_studys_best_parameters():
+    from uav_marl.paths import results_dir
+
+    best = json.loads((results_dir() / "tuning" / "mappo-shared-refresh__train__sum" / "best_params.json").read_text())
+    spec = registry.get("mappo-tuned")
+    assert best["method"] == spec.variant_of == "mappo-shared-refresh"
+    assert dict(spec.defaults) == best["params"]
+    assert dict(spec.overrides) == {"tracking_reward": "shared", "exploration_reward": "refresh"}
