@@ -23,7 +23,7 @@ from uav_marl import get_scenario, registry
 from uav_marl.learning import TrainParams, build_model, make_training_env
 from uav_marl.threads import limit_threads
 
-ALGORITHMS = registry.names("learned")
+ALGORITHMS = registry.names("learned", variants=False)
 
 
 def plain_sb3_ppo(config, params: TrainParams):

@@ -83,7 +83,7 @@ def test_entries_say_what_each_method_is():
 @pytest.fixture
 def variant():
     registry.register("mappo-x", variant_of="mappo", defaults={"ent_coef": 0.02},
-                      overrides={"tracking_reward": "shared", "obs_summary": True})
+                      overrides={"tracking_reward": "shared", "obs_summary": True, "n_targets": 3})
     registry.register("mappo-xx", variant_of="mappo-x", defaults={"hidden": 32}, overrides={"w_overlap": 1.0})
     yield registry.get("mappo-xx")
     registry.unregister("mappo-xx")
@@ -106,7 +106,7 @@ def test_a_variant_is_one_registration_over_its_base(variant):
     assert (train.tracking_reward, train.obs_summary, train.w_overlap, train.max_steps) == ("shared", True, 1.0, 10)
     run = EpisodeTask("mappo-xx", "30x30", 4, 1).config()
     assert (run.tracking_reward, run.obs_summary, run.w_overlap) == ("per_uav", True, 0.5)
-    assert (run.width, run.n_uavs) == (30, 4)
+    assert (run.width, run.n_uavs, run.n_targets) == (30, 4, 15) and train.n_targets == 3
 
 
 def test_bad_registrations_are_refused():

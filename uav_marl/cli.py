@@ -70,6 +70,7 @@ def _render(args) -> None:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)  # an unwritable folder fails before rendering
     task = EpisodeTask(args.policy, args.scenario, config.n_uavs, args.seed, model=args.model,
                        action_mode=args.action_mode)
+    config = task.config()  # with what a variant observes (its eval_overrides)
     predictor = cached_predictor(args.policy, None, args.model)
     steps = config.max_steps if args.steps is None else min(args.steps, config.max_steps)
     frames = []

@@ -98,7 +98,9 @@ class _MaskedLogits:
     methods open the observation's ``action_mask`` for the duration of the call (``_masking``) and
     ``_get_action_dist_from_latent`` applies it; their bodies stay SB3's (and sb3-contrib's, whose
     recurrent signatures pass through ``*args``). Outside them there is no mask, and a distribution
-    asked for there raises instead of silently allowing every action.
+    asked for there raises instead of silently allowing every action. Like SB3's policies (whose
+    ``action_dist`` object holds the latest distribution), one policy serves one thread: the
+    harness runs in processes, one predictor each.
 
     The critic's extractor is set in ``_build``, where SB3 builds the networks and the optimizer.
     """

@@ -29,7 +29,7 @@ import importlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
-from uav_marl.config import REWARD_FIELDS, ScenarioConfig
+from uav_marl.config import OBSERVATION_FIELDS, ScenarioConfig
 
 KINDS = ("heuristic", "learned")
 
@@ -65,8 +65,9 @@ class MethodSpec:
         defaults: parameter values this entry sets over the parameter class's defaults (a variant).
         overrides: ``ScenarioConfig`` fields this method is trained under (beyond the paper: e.g.
             ``{"tracking_reward": "shared"}``). When it is *evaluated*, only the fields that shape
-            what it observes apply (``eval_overrides``): the reward fields (``config.REWARD_FIELDS``)
-            stay the scenario's, so every method's rows report the same (the paper's) return.
+            what it observes apply (``eval_overrides``, ``config.OBSERVATION_FIELDS``): the reward
+            and the world stay the scenario's, so every method's rows report the same (the paper's)
+            return on the same world. Its training curves report the reward it is trained on.
         variant_of: the entry this one is a variant of (``None`` for a method of its own); the paper
             experiments (Fig. 4) run the learned methods that are no variant.
         cost: relative training cost, for scheduling the longest runs first.
@@ -129,8 +130,9 @@ class MethodSpec:
         return build_dataclass(self.params_class(), merged, owner=self.name)
 
     def eval_overrides(self) -> dict[str, Any]:
-        """The ``overrides`` that apply when the method is evaluated: all but the reward fields."""
-        return {k: v for k, v in self.overrides.items() if k not in REWARD_FIELDS}
+        """The ``overrides`` that apply when the method is evaluated: those that shape what it observes
+        (``config.OBSERVATION_FIELDS``); the reward and the world are the scenario's."""
+        return {k: v for k, v in self.overrides.items() if k in OBSERVATION_FIELDS}
 
     def make_predictor(self, params: Mapping[str, Any] | None = None):
         """A heuristic's controller (learned methods are loaded with ``uav_marl.policies``)."""
