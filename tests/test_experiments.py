@@ -66,3 +66,21 @@ def test_ablation_trains_each_variant_and_compares_on_fresh_seeds(tmp_path, monk
     run = json.loads((tmp_path / "abl" / "runs" / "summary" / "train__ippo__0" / "policy.json").read_text())
     assert run["overrides"] == {"obs_summary": True} and run["obs_channels"] == 5
     assert (tmp_path / "abl" / "ablation_sample.png").stat().st_size > 10_000
+
+
+def test_report_counts_the_points_where_a_variant_reaches_the_heuristics(tmp_path):
+    from uav_marl.report import fig7_section
+
+    rows = []
+    for n, obs in ((4, {"acmommt": 0.5, "aco": 0.4, "mappo-tuned": 0.45}),
+                   (6, {"acmommt": 0.6, "aco": 0.7, "mappo-tuned": 0.65})):
+        for method, o in obs.items():
+            rows.append({"method": method, "action_mode": "sample" if method == "mappo-tuned" else "native",
+                         "scenario": "20x20", "n_uavs": n, "observation_rate_mean": o,
+                         "exploration_rate_mean": 0.9 if method == "mappo-tuned" else 0.8,
+                         "observation_rate_std_mean": 0.2, "observation_rate_std_ci_low": 0.1,
+                         "observation_rate_std_ci_high": 0.3})
+    (tmp_path / "benchmark").mkdir()
+    pd.DataFrame(rows).to_csv(tmp_path / "benchmark" / "summary.csv", index=False)
+    lines = fig7_section(tmp_path)
+    assert "| mappo-tuned [sample] | 1 of 2 | 1 of 2 | 2 of 2 | 2 of 2 |" in lines

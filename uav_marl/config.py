@@ -19,9 +19,6 @@ TARGET_MOTIONS = ("random_walk", "random_waypoint")
 #: Reward variants beyond the paper; the first of each is the paper's (the default).
 TRACKING_REWARDS = ("per_uav", "shared")
 EXPLORATION_REWARDS = ("difference", "refresh")
-#: Fields read only by the reward (35)-(38): they change what a learner is paid, not the world or
-#: what a UAV observes.
-REWARD_FIELDS = ("w_track", "w_explore", "w_overlap", "tracking_reward", "exploration_reward")
 #: Fields that shape what a UAV observes: the only ones of a method's training variant that also
 #: apply when it is evaluated (its network is built for them); the world is the scenario's.
 OBSERVATION_FIELDS = ("obs_size", "obs_summary")
