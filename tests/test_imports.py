@@ -22,6 +22,7 @@ LAYERS = {
     "baselines.base": 8, "baselines.perception": 8.5, "baselines.acmommt": 9, "baselines.aco": 9.5,
     "baselines.lawnmower": 9.5, "baselines.greedy": 9.5, "baselines": 10,
     "uav_marl.evaluation": 11,
+    "uav_marl.imitation": 10.5,
     "uav_marl.learning": 12,
     "tuning": 13, "tuning.samplers": 13, "tuning.study": 13.5, "uav_marl.report": 13.2, "uav_marl.experiments": 13.5,
     "uav_marl.cli": 14, "uav_marl.__main__": 15,

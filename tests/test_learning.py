@@ -250,8 +250,8 @@ def test_resume_continues_from_checkpoint_and_falls_back_past_a_damaged_one(tmp_
     with pytest.raises(UsageError, match="other settings .*learning_rate"):
         train(RunSpec(timesteps=64, **{**base, "params": dict(TINY, learning_rate=1e-3)}), resume=True,
               progress=False)
-    with pytest.raises(UsageError, match="--timesteps 64"):
-        train(RunSpec(timesteps=128, **base), resume=True, progress=False)
+    with pytest.raises(UsageError, match="--timesteps 64"):  # a larger budget extends (test_imitation)
+        train(RunSpec(timesteps=32, **base), resume=True, progress=False)
 
 
 def test_bad_train_params_named():

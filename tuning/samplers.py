@@ -32,6 +32,28 @@ def sample_ppo_params(trial: optuna.Trial) -> dict[str, Any]:
     }
 
 
+def sample_bc_params(trial: optuna.Trial) -> dict[str, Any]:
+    """Behaviour cloning (``uav_marl.imitation``): passes, step size, minibatch."""
+    return {
+        "bc_epochs": trial.suggest_int("bc_epochs", 4, 16),
+        "bc_learning_rate": trial.suggest_float("bc_learning_rate", 3e-4, 3e-3, log=True),
+        "bc_batch_size": trial.suggest_categorical("bc_batch_size", [256, 512, 1024]),
+    }
+
+
+def sample_kick_params(trial: optuna.Trial) -> dict[str, Any]:
+    """Fine-tuning a cloned policy: PPO's step size and clip, the critic warm-up, the distillation
+    weight and its schedule (the cloning itself keeps its defaults)."""
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 3e-5, 5e-4, log=True),
+        "n_epochs": trial.suggest_int("n_epochs", 3, 10),
+        "clip_range": trial.suggest_float("clip_range", 0.05, 0.25),
+        "critic_warmup": trial.suggest_categorical("critic_warmup", [0, 10_000, 20_000, 40_000]),
+        "distill_coef": trial.suggest_float("distill_coef", 0.01, 3.0, log=True),
+        "distill_until": trial.suggest_categorical("distill_until", [50_000, 100_000, 300_000, 1_000_000]),
+    }
+
+
 def sample_acmommt_params(trial: optuna.Trial) -> dict[str, Any]:
     dr1 = trial.suggest_float("dr1", 0.3, 2.0)
     return {

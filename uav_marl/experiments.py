@@ -88,9 +88,14 @@ def summarize_finals(finals):
     return pd.DataFrame(out)
 
 
-def plot_fig4(curves, path: Path) -> Path:
+FIG4_TITLE = "Fig. 4 (training scenario): mean and one standard deviation over seeds"
+
+
+def plot_fig4(curves, path: Path, title: str = FIG4_TITLE) -> Path:
     """One row of panels per curve source: the training rollouts (what the paper plotted, we
-    think) and the periodic evaluation in each action mode; mean and one std over seeds."""
+    think) and the periodic evaluation in each action mode; mean and one std over seeds. Runs that
+    start from a teacher (``source == "teacher"``) get the teacher on the same evaluation seeds and
+    reward as a dashed line in every panel."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -102,7 +107,7 @@ def plot_fig4(curves, path: Path) -> Path:
     fig, axes = plt.subplots(len(sources), 3, figsize=(13, 3.2 * len(sources)), squeeze=False)
     algos = [a for a in registry.names("learned") if a in set(curves["algo"])]
     handles: dict[str, Any] = {}
-    for r, (source, mode, title) in enumerate(sources):
+    for r, (source, mode, panel) in enumerate(sources):
         rows = curves[(curves["source"] == source) & (curves["action_mode"] == mode)]
         for c, (metric, label) in enumerate(CURVE_METRICS):
             ax = axes[r, c]
@@ -116,13 +121,17 @@ def plot_fig4(curves, path: Path) -> Path:
                 ax.fill_between(mean.index, (mean - std).values, (mean + std).values, alpha=0.2,
                                 color=line.get_color())
                 handles.setdefault(f"{algo} ({sub.seed.nunique()} seeds)", line)
-            ax.set_title(title, fontsize=9)
+            for k, (teacher, t_rows) in enumerate(curves[curves["source"] == "teacher"].groupby("algo", sort=False)):
+                line = ax.axhline(t_rows[metric].mean(), color=f"C{algos.index(teacher) if teacher in algos else k}",
+                                  linestyle="--", linewidth=1)
+                handles.setdefault(f"teacher of {teacher} (evaluation seeds)", line)
+            ax.set_title(panel, fontsize=9)
             ax.set_xlabel("environment steps")
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
     fig.legend(list(handles.values()), list(handles), loc="upper center", ncol=max(len(handles), 1), fontsize=8,
                frameon=False, bbox_to_anchor=(0.5, 0.985))
-    fig.suptitle("Fig. 4 (training scenario): mean and one standard deviation over seeds", fontsize=10, y=0.999)
+    fig.suptitle(title, fontsize=10, y=0.999)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     return save_figure(fig, path)
 
@@ -137,16 +146,25 @@ def _convergence(args) -> None:
 
     from uav_marl.errors import UsageError
 
-    if args.jobs < 1 or args.timesteps < 1 or not args.seeds or min(args.seeds) < 0:
-        raise UsageError("--jobs and --timesteps must be >= 1 and --seeds non-negative integers")
+    if args.jobs < 1 or not args.seeds or min(args.seeds) < 0:
+        raise UsageError("--jobs must be >= 1 and --seeds non-negative integers")
+    if args.keep_checkpoints is not None and args.keep_checkpoints < 1:
+        raise UsageError(f"--keep-checkpoints must be >= 1, got {args.keep_checkpoints}")
     params = load_params_file(args.params, args.algos) if args.params else {}
+    budgets = {}
     for algo in args.algos:
-        check_train_params(algo, params.get(algo, {}))
+        p = check_train_params(algo, params.get(algo, {}))
+        default = registry.get(algo).timesteps
+        budgets[algo] = args.timesteps if args.timesteps is not None else (100_000 if default is None else default)
+        if budgets[algo] < (0 if p.teacher is not None else 1):
+            raise UsageError(f"--timesteps must be >= 1 (0 = imitation only, for a method with a teacher); "
+                             f"got {budgets[algo]} for {algo}")
     out = Path(args.out)
     runs_dir = out / "runs"
     algos = sorted(dict.fromkeys(args.algos), key=lambda a: -registry.get(a).cost)  # longest first
-    specs = [RunSpec(a, "train", s, args.timesteps, str(runs_dir), params=dict(params.get(a, {})),
-                     eval_every=args.eval_every, eval_episodes=args.eval_episodes, checkpoint_every=args.eval_every)
+    specs = [RunSpec(a, "train", s, budgets[a], str(runs_dir), params=dict(params.get(a, {})),
+                     eval_every=args.eval_every, eval_episodes=args.eval_episodes, checkpoint_every=args.eval_every,
+                     keep_checkpoints=args.keep_checkpoints)
              for a in algos for s in args.seeds]
     todo = [s for s in specs if not (s.directory / "final_eval.json").exists()]
     start = time.perf_counter()
@@ -159,7 +177,7 @@ def _convergence(args) -> None:
                 bar.update()
         elapsed = time.perf_counter() - start
         write_atomic(out / "timing.json", json.dumps(
-            {"runs": len(todo), "jobs": args.jobs, "wall_seconds": elapsed, "timesteps_env": args.timesteps}, indent=2))
+            {"runs": len(todo), "jobs": args.jobs, "wall_seconds": elapsed, "timesteps_env": budgets}, indent=2))
     curves = collect_curves(specs)
     finals = collect_finals(specs)
     if finals.empty:
@@ -169,7 +187,7 @@ def _convergence(args) -> None:
     write_atomic(out / "final_eval.csv", finals.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
     summary = summarize_finals(finals)
     write_atomic(out / "summary.csv", summary.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
-    plot = plot_fig4(curves, out / "fig4.png")
+    plot = plot_fig4(curves, out / "fig4.png", title=args.title)
     cols = ["algo", "action_mode", "seeds", "mean_uav_return_mean", "observation_rate_mean", "exploration_rate_mean"]
     print(summary[cols].to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     print(f"wrote {out / 'curves.csv'}, {out / 'final_eval.csv'}, {out / 'summary.csv'}, {plot}")
@@ -452,7 +470,8 @@ def _paper(args) -> None:
                                     timesteps=100_000 if not quick else 3_200,
                                     eval_every=10_000 if not quick else 1_600,
                                     eval_episodes=5 if not quick else 2, jobs=args.jobs, params=None,
-                                    out=str(out / "convergence"), ship=not quick, scheduler=args.scheduler)
+                                    out=str(out / "convergence"), ship=not quick, scheduler=args.scheduler,
+                                    keep_checkpoints=None, title=FIG4_TITLE)
             _convergence(ns)
         else:  # the committed runs of the shipped models
             if not (committed / "summary.csv").exists():
@@ -508,8 +527,12 @@ def add_commands(sub) -> None:
     c.add_argument("--algos", nargs="+", default=list(registry.names("learned", variants=False)), choices=learned,
                    help="learned methods (default: those that are no variant, the paper's four)")
     c.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    c.add_argument("--timesteps", type=int, default=100_000, help="environment steps per run")
+    c.add_argument("--timesteps", type=int, default=None,
+                   help="environment steps per run (default: each method's, 100000 for the paper's four)")
     c.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
+    c.add_argument("--keep-checkpoints", type=int, default=None,
+                   help="keep only each run's newest N checkpoints (run folders small enough to commit)")
+    c.add_argument("--title", default=FIG4_TITLE, help="the figure's title")
     c.add_argument("--eval-episodes", type=int, default=5)
     c.add_argument("--jobs", type=int, default=2)
     c.add_argument("--params", default=None, help="JSON file {algo: {TrainParams field: value}}")

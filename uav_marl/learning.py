@@ -69,6 +69,20 @@ class TrainParams:
         lstm_hidden: LSTM width (recurrent variants).
         normalize_reward: scale rewards by a running std of returns (SB3 ``VecNormalize``), this
             suite's stand-in for MAPPO's value normalisation.
+        teacher: a registered heuristic to start from (``uav_marl.imitation``): before any
+            reinforcement learning the policy is cloned on its demonstrations; ``None`` = no
+            imitation (the paper's training).
+        bc_episodes: demonstration episodes of the teacher (training scenario, own seeds).
+        bc_epochs: behaviour-cloning passes over the demonstrations.
+        bc_batch_size: behaviour-cloning minibatch, in agent transitions (recurrent policies: whole
+            UAV episodes adding up to about as many).
+        bc_learning_rate: Adam step size of behaviour cloning (its own optimizer).
+        critic_warmup: environment steps of reinforcement learning with the actor frozen, so the
+            critic is fitted on the cloned policy's own rollouts before the actor moves.
+        distill_coef: weight of the distillation term towards the teacher (cross-entropy to the
+            teacher's action in the learner's own states) at the start of reinforcement learning.
+        distill_until: environment steps over which that weight decays linearly to 0.
+        distill_epochs: distillation passes over each rollout.
     """
 
     learning_rate: float = 5e-4
@@ -89,6 +103,15 @@ class TrainParams:
     lstm_hidden: int = 64
     layout: str = "paper"
     normalize_reward: bool = True
+    teacher: str | None = None
+    bc_episodes: int = 160
+    bc_epochs: int = 8
+    bc_batch_size: int = 512
+    bc_learning_rate: float = 1e-3
+    critic_warmup: int = 0
+    distill_coef: float = 0.0
+    distill_until: int = 200_000
+    distill_epochs: int = 1
 
     def __post_init__(self):
         positive = ("learning_rate", "n_envs", "n_steps", "batch_size", "n_epochs", "features_dim",
@@ -107,6 +130,25 @@ class TrainParams:
             raise ValueError(f"train parameter clip_range_vf must be > 0 or None, got {self.clip_range_vf!r}")
         if self.layout not in LAYOUTS:
             raise ValueError(f"train parameter layout must be one of {LAYOUTS}, got {self.layout!r}")
+        for name in ("bc_episodes", "bc_epochs", "bc_batch_size", "bc_learning_rate", "distill_until",
+                     "distill_epochs"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"train parameter {name} must be > 0, got {getattr(self, name)!r}")
+        if self.critic_warmup < 0 or self.distill_coef < 0:
+            raise ValueError("train parameters: critic_warmup and distill_coef must be >= 0")
+        if self.teacher is not None:
+            heuristics = registry.names("heuristic")
+            if self.teacher not in heuristics:
+                raise ValueError(f"train parameter teacher must be a heuristic ({', '.join(heuristics)}), "
+                                 f"got {self.teacher!r}")
+        elif self.distill_coef > 0:
+            raise ValueError("train parameter distill_coef > 0 needs a teacher")
+
+    @property
+    def distills(self) -> bool:
+        """Reinforcement learning carries the distillation term (the env then labels every step
+        with the teacher's action)."""
+        return self.teacher is not None and self.distill_coef > 0
 
 
 def check_train_params(algo: str, params: dict[str, Any] | None) -> TrainParams:
@@ -144,7 +186,8 @@ def make_training_env(config: ScenarioConfig, algo: str, params: TrainParams):
 
     from uav_marl.vec_env import make_vec_env
 
-    venv = make_vec_env(config, params.n_envs, include_state=registry.get(algo).centralised)
+    venv = make_vec_env(config, params.n_envs, include_state=registry.get(algo).centralised,
+                        teacher=params.teacher if params.distills else None)
     if params.normalize_reward:
         venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=params.gamma)
     return venv
@@ -174,8 +217,10 @@ def evaluate_policy(predictor, algo: str, config: ScenarioConfig, seeds: Sequenc
 # ---------------------------------------------------------------------------------- runs
 CURVE_FIELDS = ("env_steps", "agent_steps", "source", "action_mode", "episodes", "mean_uav_return",
                 "observation_rate", "exploration_rate", "entropy", "wall_seconds")
-#: ``source`` of a learning-curve row: periodic evaluation on fixed seeds, or the training rollouts.
-CURVE_SOURCES = ("eval", "rollout")
+#: ``source`` of a learning-curve row: periodic evaluation on fixed seeds, the training rollouts, or
+#: the teacher of an imitation run on the evaluation seeds (its return on the run's own reward, so
+#: a run shows when it falls below its own start).
+CURVE_SOURCES = ("eval", "rollout", "teacher")
 
 
 def run_name(scenario: str, algo: str, seed: int) -> str:
@@ -194,6 +239,7 @@ class RunSpec:
     eval_episodes: int = 5
     final_eval_episodes: int = 10
     checkpoint_every: int = 10_000  # environment steps
+    keep_checkpoints: int | None = None  # the newest N checkpoints are kept (None: all)
     overrides: dict[str, Any] = dataclasses.field(default_factory=dict)  # ScenarioConfig fields
     eval_modes: tuple[str, ...] = ACTION_MODES
     device: str = "cpu"
@@ -204,10 +250,14 @@ class RunSpec:
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
         if self.scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {self.scenario!r}; choose from {', '.join(SCENARIOS)}")
-        for name in ("timesteps", "eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every"):
+        for name in ("timesteps", "eval_every", "eval_episodes", "final_eval_episodes", "checkpoint_every",
+                     "keep_checkpoints"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name.replace('_', '-')} must be an integer >= 1, got {value!r}")
+            if name == "keep_checkpoints" and value is None:
+                continue
+            least = 0 if name == "timesteps" else 1  # 0 environment steps: imitation only
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+                raise ValueError(f"{name.replace('_', '-')} must be an integer >= {least}, got {value!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         for mode in self.eval_modes:
@@ -346,7 +396,8 @@ class CheckpointCallback(_EnvStepCallback):
     def _on_step(self) -> bool:
         if self.env_steps >= self.next_ckpt:
             self.next_ckpt += self.spec.checkpoint_every
-            save_checkpoint(self.model, self.spec.directory / "checkpoints", self.env_steps)
+            save_checkpoint(self.model, self.spec.directory / "checkpoints", self.env_steps,
+                            keep=self.spec.keep_checkpoints)
         return True
 
 
@@ -362,9 +413,10 @@ def append_curve(path: Path, row: dict[str, Any]) -> None:
         w.writerow({k: row.get(k, "") for k in CURVE_FIELDS})
 
 
-def save_checkpoint(model, directory: Path, env_steps: int) -> Path:
+def save_checkpoint(model, directory: Path, env_steps: int, keep: int | None = None) -> Path:
     """``model_{env_steps}.zip`` (+ the reward normaliser), each written then renamed into place;
-    the normaliser first, so a checkpoint that exists always has its normaliser."""
+    the normaliser first, so a checkpoint that exists always has its normaliser. ``keep``: then
+    delete all but the newest ``keep`` checkpoints (small run folders that can be committed)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     directory.mkdir(parents=True, exist_ok=True)
@@ -377,6 +429,10 @@ def save_checkpoint(model, directory: Path, env_steps: int) -> Path:
     tmp = directory / f".tmp_model_{env_steps:09d}.zip"
     model.save(tmp)
     tmp.replace(path)
+    if keep is not None:
+        for old, steps in checkpoints(directory)[keep:]:
+            old.unlink(missing_ok=True)
+            (directory / f"vecnormalize_{steps:09d}.pkl").unlink(missing_ok=True)
     return path
 
 
@@ -436,6 +492,9 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
     if threads is not None:
         limit_threads(threads)
     params = check_train_params(spec.algo, spec.params)
+    if spec.timesteps == 0 and params.teacher is None:
+        raise UsageError(f"{spec.algo}: 0 environment steps means imitation only, which needs a teacher "
+                         "(--teacher HEURISTIC)")
     config = spec.config()
     run_dir = spec.directory
     final_path = run_dir / "model.zip"
@@ -446,6 +505,7 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
     if resume and meta_path.exists():
         _check_same_run(meta_path, spec, params)
     if resume and final_path.exists() and (run_dir / "final_eval.json").exists():
+        # (a run extended to a larger budget by ``_check_same_run`` has its final evaluation set aside)
         print(f"{run_dir}: already finished")
         return json.loads((run_dir / "final_eval.json").read_text())
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -464,6 +524,9 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         if curve_path.exists():
             curve_path.unlink()
         model = build_model(spec.algo, venv, params, seed=spec.seed, device=spec.device)
+        if params.teacher is not None:  # imitation first; the clone is checkpoint 0
+            _write_json(run_dir / "imitation.json", warm_start(model, spec, config, params, progress))
+            save_checkpoint(model, run_dir / "checkpoints", 0, keep=spec.keep_checkpoints)
     per_rollout = params.n_envs * params.n_steps
     if not meta_path.exists():
         meta = {
@@ -479,20 +542,36 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
     bar = tqdm(total=spec.timesteps, initial=start_steps, desc=f"{spec.algo} seed {spec.seed}", unit="env step",
                disable=not progress)
     evaluation = evaluation_class(spec, config, curve_path, start_steps, **(evaluation_kwargs or {}))
+    safeguards = []
+    if params.critic_warmup:  # first, so the actor is thawed before the distillation's first pass
+        from uav_marl.imitation import CriticWarmupCallback
+
+        safeguards.append(CriticWarmupCallback(params.critic_warmup, n_uavs))
+    if params.distills:
+        from uav_marl.imitation import DistillationCallback
+
+        safeguards.append(DistillationCallback(params.distill_coef, params.distill_until, params.distill_epochs,
+                                               n_uavs, params.batch_size))
     callback = CallbackList([ProgressCallback(spec, config, bar), RolloutCurveCallback(spec, config, curve_path),
-                             evaluation, CheckpointCallback(spec, config, start_steps), *callbacks])
+                             evaluation, CheckpointCallback(spec, config, start_steps), *safeguards, *callbacks])
     # Whole rollouts: SB3 stops after the rollout that reaches the budget; ask for exactly that.
     target = -(-spec.timesteps // per_rollout) * per_rollout
     remaining = max(target - start_steps, 0) * n_uavs
     try:
         if start_steps == 0:
+            if loaded is not None:  # resumed from the clone (checkpoint 0): its rows are redone
+                _truncate_curve(curve_path, -1)
             evaluation.init_callback(model)
+            if params.teacher is not None:
+                teacher_curve_row(params.teacher, config, evaluation.eval_seeds, curve_path)
             evaluation.evaluate(0)
         if remaining:
             model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=start_steps == 0,
                         progress_bar=False)
     finally:
         bar.close()
+    if remaining and model.num_timesteps // n_uavs >= target:  # where a longer budget would resume
+        save_checkpoint(model, run_dir / "checkpoints", model.num_timesteps // n_uavs, keep=spec.keep_checkpoints)
     if model.num_timesteps // n_uavs < target:
         venv.close()
         raise TrainingStopped(f"{run_dir.name}: stopped by a callback at {model.num_timesteps // n_uavs} env steps")
@@ -504,6 +583,31 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
     _write_json(run_dir / "final_eval.json", final)
     venv.close()
     return final
+
+
+def warm_start(model, spec: RunSpec, config: ScenarioConfig, params: TrainParams, progress: bool = False) -> dict:
+    """Behaviour cloning of ``model.policy`` on ``params.bc_episodes`` demonstrations of
+    ``params.teacher`` (``uav_marl.imitation``); returns what ``imitation.json`` records."""
+    from uav_marl.imitation import clone, collect_demonstrations, demo_seeds
+
+    seeds = demo_seeds(spec.seed, params.bc_episodes)
+    demos = collect_demonstrations(params.teacher, config, seeds, progress=progress)
+    stats = clone(model.policy, demos, params.bc_epochs, params.bc_batch_size, params.bc_learning_rate,
+                  seed=spec.seed, progress=progress)
+    return {"teacher": params.teacher, "demo_seeds": [seeds[0], seeds[-1]], "demo_seconds": demos.seconds,
+            "teacher_on_demos": demos.summary(), "clone": stats}
+
+
+def teacher_curve_row(teacher: str, config: ScenarioConfig, seeds: Sequence[int], curve_path: Path) -> dict:
+    """The teacher on the evaluation seeds, on the run's own reward: a ``teacher`` curve row."""
+    from uav_marl.rollout import NATIVE_MODE
+
+    started = time.perf_counter()
+    m = evaluate_policy(registry.get(teacher).make_predictor(), teacher, config, seeds, NATIVE_MODE)
+    row = {"env_steps": 0, "agent_steps": 0, "source": "teacher", "action_mode": NATIVE_MODE,
+           "episodes": len(seeds), "entropy": float("nan"), "wall_seconds": time.perf_counter() - started, **m}
+    append_curve(curve_path, row)
+    return row
 
 
 def _check_same_run(meta_path: Path, spec: RunSpec, params: TrainParams) -> None:
@@ -518,9 +622,30 @@ def _check_same_run(meta_path: Path, spec: RunSpec, params: TrainParams) -> None
     if meta.get("algo") != spec.algo or meta.get("scenario") != spec.scenario or changed:
         raise UsageError(f"{meta_path.parent} was started with other settings "
                          f"({', '.join(changed) or 'algorithm/scenario'}); resume it with the same ones")
-    if meta.get("timesteps_env") != spec.timesteps:
-        raise UsageError(f"{meta_path.parent} was started for {meta.get('timesteps_env')} environment steps; "
-                         f"resume it with --timesteps {meta.get('timesteps_env')} (or omit --timesteps)")
+    saved_steps = meta.get("timesteps_env")
+    if isinstance(saved_steps, int) and 0 < saved_steps < spec.timesteps:
+        _extend_run(meta_path, meta, spec, params)
+    elif saved_steps != spec.timesteps:
+        raise UsageError(f"{meta_path.parent} was started for {saved_steps} environment steps; resume it "
+                         f"with --timesteps {saved_steps} (or omit --timesteps), or a larger budget to extend it")
+
+
+def _extend_run(meta_path: Path, meta: dict, spec: RunSpec, params: TrainParams) -> None:
+    """A resume with a larger budget: the run continues from its last checkpoint to ``spec.timesteps``
+    (``run.json`` records each budget in ``extended``; a finished run's ``final_eval.json`` is kept
+    as ``final_eval_{steps}.json``). Learning rate and clip are constant, so nothing else depends on
+    the budget."""
+    run_dir = meta_path.parent
+    old = meta["timesteps_env"]
+    final = run_dir / "final_eval.json"
+    if final.exists():
+        final.replace(run_dir / f"final_eval_{old}.json")
+    per_rollout = params.n_envs * params.n_steps
+    meta["extended"] = [*meta.get("extended", []), {"from": old, "to": spec.timesteps}]
+    meta["timesteps_env"], meta["timesteps_agent"] = spec.timesteps, spec.timesteps * spec.config().n_uavs
+    meta["timesteps_env_run"] = -(-spec.timesteps // per_rollout) * per_rollout
+    _write_json(meta_path, meta)
+    print(f"{run_dir.name}: extending the run from {old} to {spec.timesteps} environment steps", file=sys.stderr)
 
 
 def _write_json(path: Path, data: Any) -> None:
@@ -596,18 +721,23 @@ def _train(args) -> None:
     from uav_marl.evaluation import load_params_file
 
     params = load_params_file(args.params, [args.algo]).get(args.algo, {}) if args.params else {}
+    if args.teacher is not None:
+        params["teacher"] = args.teacher
+    if args.bc_episodes is not None:
+        params["bc_episodes"] = args.bc_episodes
     check_train_params(args.algo, params)
     timesteps = args.timesteps
     run_json = Path(args.out) / run_name(args.scenario, args.algo, args.seed) / "run.json"
     if timesteps is None:
-        timesteps = 100_000
+        default = registry.get(args.algo).timesteps
+        timesteps = 100_000 if default is None else default
         if args.resume and run_json.exists():  # resume what was started
             saved = json.loads(run_json.read_text())
             timesteps, params = saved["timesteps_env"], params or {
                 k: v for k, v in saved["params"].items() if k in {f.name for f in dataclasses.fields(TrainParams)}}
     spec = RunSpec(args.algo, args.scenario, args.seed, timesteps, args.out, params,
                    eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                   checkpoint_every=args.checkpoint_every, device=args.device)
+                   checkpoint_every=args.checkpoint_every, keep_checkpoints=args.keep_checkpoints, device=args.device)
     final = train(spec, resume=args.resume, threads=args.threads)
     for mode, m in final.items():
         print(f"{spec.directory} [{mode}]: episode reward per UAV {m['mean_uav_return']:.1f}, observation rate "
@@ -625,7 +755,13 @@ def add_commands(sub) -> None:
     t.add_argument("--algo", required=True, choices=registry.names("learned"), help="learned method")
     t.add_argument("--scenario", default="train", choices=list(SCENARIOS))
     t.add_argument("--timesteps", type=int, default=None,
-                   help="environment steps (each = n_uavs agent steps); default 100000, or the run's own on --resume")
+                   help="environment steps (each = n_uavs agent steps; 0 = imitation only, with a teacher); "
+                        "default the method's (100000 for the paper's four), or the run's own on --resume; "
+                        "a larger one on --resume extends the run")
+    t.add_argument("--teacher", default=None, choices=registry.names("heuristic"),
+                   help="clone this heuristic's demonstrations before reinforcement learning (uav_marl.imitation)")
+    t.add_argument("--bc-episodes", type=int, default=None,
+                   help="demonstration episodes of the teacher (default 160)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="runs/train", help="folder of run folders")
     t.add_argument("--params", default=None, help="JSON file of TrainParams (e.g. from uav-marl tune)")
@@ -633,6 +769,8 @@ def add_commands(sub) -> None:
     t.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
     t.add_argument("--eval-episodes", type=int, default=5)
     t.add_argument("--checkpoint-every", type=int, default=10_000, help="environment steps")
+    t.add_argument("--keep-checkpoints", type=int, default=None,
+                   help="keep only the newest N checkpoints (small run folders to commit; default: all)")
     t.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")
     t.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"),
                    help="torch device (auto = CUDA when torch sees it)")

@@ -71,6 +71,8 @@ class MethodSpec:
         variant_of: the entry this one is a variant of (``None`` for a method of its own); the paper
             experiments (Fig. 4) run the learned methods that are no variant.
         cost: relative training cost, for scheduling the longest runs first.
+        timesteps: learned: the default training budget in environment steps of ``uav-marl train``
+            (``None``: 100,000, the paper's; 0: imitation only, for a method with a teacher).
         description: one line for ``--help`` and the README.
     """
 
@@ -87,6 +89,7 @@ class MethodSpec:
     overrides: Mapping[str, Any] = field(default_factory=dict)
     variant_of: str | None = None
     cost: float = 1.0
+    timesteps: int | None = None
     description: str = ""
 
     def __post_init__(self) -> None:
@@ -99,6 +102,9 @@ class MethodSpec:
             raise ValueError(f"heuristic method {self.name!r} needs a predictor (its controller class)")
         if self.kind == "learned" and (self.algorithm is None or self.policy is None):
             raise ValueError(f"learned method {self.name!r} needs an algorithm and a policy class")
+        if self.timesteps is not None and (isinstance(self.timesteps, bool) or not isinstance(self.timesteps, int)
+                                           or self.timesteps < 0):
+            raise ValueError(f"method {self.name!r}: timesteps must be an integer >= 0 or None, got {self.timesteps!r}")
         if self.overrides:
             try:
                 ScenarioConfig().replace(**self.overrides)
@@ -272,6 +278,29 @@ TUNED_MAPPO = {
 }
 register("mappo-tuned", variant_of="mappo-shared-refresh", defaults=TUNED_MAPPO,
          description="mappo-shared-refresh with the tuning study's best PPO settings (beyond the paper)")
+
+# Imitation warm-start (issue 17, ``uav_marl.imitation``, ``results/kickstart``): mappo-tuned's network
+# and reward, first cloned on A-CMOMMT's demonstrations; ``-bc`` stops there, ``-kick`` then
+# fine-tunes with PPO, a critic warm-up and a decaying distillation term towards the teacher.
+# Fine-tuning settings (a pilot at 5x10^4 steps: one distillation pass per rollout lost the clone
+# within 4x10^4 steps, as many passes as PPO's epochs held it; ``results/kickstart/README.md``).
+KICK = {
+    "learning_rate": 1e-4,
+    "n_epochs": 5,
+    "clip_range": 0.1,
+    "critic_warmup": 20_000,
+    "distill_coef": 1.0,
+    "distill_until": 500_000,
+    "distill_epochs": 5,
+}
+for _teacher, _suffix in (("acmommt", ""), ("aco", "-aco")):
+    register(f"mappo-bc{_suffix}", variant_of="mappo-tuned", defaults={"teacher": _teacher}, timesteps=0, cost=0.2,
+             sampler="tuning.samplers:sample_bc_params",
+             description=f"mappo-tuned's policy cloned on {_teacher}'s demonstrations, no RL (beyond the paper)")
+    register(f"mappo-kick{_suffix}", variant_of=f"mappo-bc{_suffix}", defaults=KICK, timesteps=300_000, cost=3.0,
+             sampler="tuning.samplers:sample_kick_params",
+             description=f"mappo-bc{_suffix}, then PPO with a critic warm-up and a decaying distillation to "
+                         f"{_teacher} (beyond the paper)")
 
 
 def load_plugins(names: str | None = None) -> None:

@@ -146,6 +146,7 @@ def run_episodes(
     render_mode: str | None = None,
     render_agent: str | None = None,
     options: dict | None = None,
+    on_batch_step: Callable[[Any, np.ndarray, np.ndarray], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Run the episodes of ``seeds`` with ``predictor``; one result dict per seed, in order.
 
@@ -155,7 +156,10 @@ def run_episodes(
     (default: the whole episode); ``options`` go to every episode's reset (fixed initial
     positions, Gymnasium's convention). With ``on_step(k, env)`` (called after reset and after
     every step of episode ``k``) or a ``render_mode``, episodes run through the PettingZoo env one
-    by one instead; both paths give the same episodes (tested).
+    by one instead; both paths give the same episodes (tested). ``on_batch_step(world, obs, actions)``
+    is called on the batched path before every step, with the ``BatchedWorld``, its observations
+    ``(B, n, C, L_o, L_o)`` and the actions ``(B, n)`` about to be taken (e.g. recording
+    demonstrations, ``uav_marl.imitation``).
     """
     seeds = [int(s) for s in seeds]
     policy = is_policy(predictor)
@@ -175,7 +179,7 @@ def run_episodes(
         return results
     for first in range(0, len(seeds), batch):
         chunk = seeds[first : first + batch]
-        results += _batched_episodes(predictor, config, chunk, method, action_mode, horizon, options)
+        results += _batched_episodes(predictor, config, chunk, method, action_mode, horizon, options, on_batch_step)
     return results
 
 
@@ -188,7 +192,7 @@ def _team_predictors(predictor, n: int) -> list:
 
 
 def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], method: str, mode: str, horizon: int,
-                      options) -> list[dict[str, Any]]:
+                      options, on_batch_step=None) -> list[dict[str, Any]]:
     from uav_marl.batch import BatchedWorld
 
     world = BatchedWorld(config, len(seeds))
@@ -223,6 +227,8 @@ def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], metho
         episode_start[:] = False
         if actions.min() < 0 or actions.max() >= 9:
             raise ValueError(f"{method} returned actions outside 0..8: {actions.tolist()}")
+        if on_batch_step is not None:
+            on_batch_step(world, obs, actions)
         world.step(actions)
         cells, targets = world.uav_positions, world.target_cells
         for k in range(len(seeds)):

@@ -16,7 +16,10 @@ in place of SuperSuit's SB3 wrapper. It fixes the traps listed in ``shared/BASEL
   team's observation and exploration rates): the training rollouts' own learning curve.
 
 Each slot's observation is a ``Dict``: ``obs`` (the ``(3, L_o, L_o)`` window), ``action_mask`` (9
-floats) and, for a centralised critic, ``state`` (the agent-specific global state ``(4, W, H)``).
+floats), for a centralised critic ``state`` (the agent-specific global state ``(4, W, H)``) and,
+when a run distils a teacher (``uav_marl.imitation``), ``teacher_action``: the action the teacher
+heuristic would take in this state, from the same team knowledge, so the rollout buffer keeps it
+beside the observation (as it keeps the mask). The policies never read it.
 """
 
 from __future__ import annotations
@@ -38,10 +41,17 @@ class TrainingEnv(ParallelEnv):
 
     metadata = {"name": "uav_search_track_training_v0", "render_modes": []}
 
-    def __init__(self, config: ScenarioConfig, include_state: bool = False):
+    def __init__(self, config: ScenarioConfig, include_state: bool = False, teacher: str | None = None):
         self.env = UavSearchTrackEnv(config)
         self.config = config
         self.include_state = include_state
+        self.teacher = teacher
+        self._teacher = None
+        self._teacher_rng = None
+        if teacher is not None:
+            from uav_marl import registry
+
+            self._teacher = registry.get(teacher).make_predictor()
         self.possible_agents = self.env.possible_agents
         self.render_mode = None
         c = config
@@ -51,6 +61,8 @@ class TrainingEnv(ParallelEnv):
         }
         if include_state:
             parts["state"] = spaces.Box(0.0, 1.0, (4, c.width, c.height), dtype=np.float32)
+        if teacher is not None:
+            parts["teacher_action"] = spaces.Box(0.0, N_ACTIONS - 1, (1,), dtype=np.float32)
         self._space = spaces.Dict(parts)
         self._action_space = spaces.Discrete(N_ACTIONS)
 
@@ -66,17 +78,30 @@ class TrainingEnv(ParallelEnv):
 
     def _dict_obs(self, obs: dict, infos: dict) -> dict:
         states = self.env.agent_states() if self.include_state else None
+        labels = None
+        if self._teacher is not None:
+            if self.env.agents:
+                labels, _ = self._teacher.predict(self.env.knowledge(), deterministic=True)
+                labels = np.asarray(labels, dtype=np.float32)
+            else:  # the terminal observation: never acted on, so never labelled
+                labels = np.zeros(self.config.n_uavs, dtype=np.float32)
         out = {}
         for i, agent in enumerate(self.possible_agents):
             o = {"obs": obs[agent], "action_mask": infos[agent]["action_mask"].astype(np.float32)}
             if states is not None:
                 o["state"] = states[i]
+            if labels is not None:
+                o["teacher_action"] = labels[i : i + 1]
             out[agent] = o
         return out
 
     def reset(self, seed=None, options=None):
         obs, infos = self.env.reset(seed=seed, options=options)
         self._returns = np.zeros(self.config.n_uavs)
+        if self._teacher is not None:  # the teacher's own randomness, seeded with the episodes
+            if seed is not None or self._teacher_rng is None:
+                self._teacher_rng = np.random.default_rng(seed)
+            self._teacher.reset(self.config, seed=int(self._teacher_rng.integers(2**63)))
         return self._dict_obs(obs, infos), infos
 
     def step(self, actions):
@@ -96,10 +121,11 @@ class TrainingEnv(ParallelEnv):
         return self.env.metrics()
 
 
-def make_vec_env(config: ScenarioConfig, n_copies: int, include_state: bool = False) -> UavVecEnv:
+def make_vec_env(config: ScenarioConfig, n_copies: int, include_state: bool = False,
+                 teacher: str | None = None) -> UavVecEnv:
     import supersuit as ss
 
-    markov = ss.pettingzoo_env_to_vec_env_v1(TrainingEnv(config, include_state))
+    markov = ss.pettingzoo_env_to_vec_env_v1(TrainingEnv(config, include_state, teacher))
     concat = ss.concat_vec_envs_v1(markov, n_copies, num_cpus=0, base_class="gymnasium")
     return UavVecEnv(concat, n_agents=config.n_uavs)
 

@@ -1,0 +1,171 @@
+"""Imitation warm-start: demonstrations, behaviour cloning of the SB3 policy, critic warm-up,
+distillation towards the teacher, imitation-only and extended runs."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from uav_marl import ScenarioConfig, registry
+from uav_marl.env import UavSearchTrackEnv
+from uav_marl.imitation import (
+    CriticWarmupCallback,
+    actor_parameters,
+    clone,
+    collect_demonstrations,
+    demo_seeds,
+    distill_weight,
+)
+from uav_marl.learning import RunSpec, TrainParams, build_model, make_training_env, train
+from uav_marl.rollout import run_episodes
+
+TINY = dict(n_envs=2, n_steps=8, batch_size=24, n_epochs=1, features_dim=16, channels=4, hidden=16, lstm_hidden=8)
+SMALL = ScenarioConfig(width=9, height=7, n_uavs=3, n_targets=3, max_steps=12)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    torch.set_num_threads(1)
+
+
+def test_demonstrations_replay_the_teacher_and_match_its_rows():
+    demos = collect_demonstrations("acmommt", SMALL, [3, 4, 5], batch=2)
+    assert demos.observations.shape == (3, SMALL.max_steps, 3, 3, 7, 7)
+    assert demos.masks.shape == (3, SMALL.max_steps, 3, 9) and demos.actions.shape == (3, SMALL.max_steps, 3)
+    # The same teacher through the rollout gives the same episodes; the recorded actions replayed
+    # through the PettingZoo env give the recorded observations, masks and the teacher's rates.
+    rows = run_episodes(registry.get("acmommt").make_predictor(), SMALL, [3, 4, 5], "acmommt")
+    assert [r["team_return"] for r in rows] == [r["team_return"] for r in demos.episodes]
+    for e, seed in enumerate([3, 4, 5]):
+        env = UavSearchTrackEnv(SMALL)
+        env.reset(seed=seed)
+        for t in range(SMALL.max_steps):
+            np.testing.assert_array_equal(env.world.observations(), demos.observations[e, t])
+            np.testing.assert_array_equal(env.world.masks, demos.masks[e, t])
+            assert demos.masks[e, t][np.arange(3), demos.actions[e, t]].all()  # the teacher acts legally
+            env.step_team(demos.actions[e, t])
+        assert env.metrics()["observation_rate"] == rows[e]["observation_rate"]
+
+
+def test_demo_seeds_are_disjoint_from_evaluation_seeds():
+    seeds = demo_seeds(4, 160)
+    assert min(seeds) >= 1_000_000 and len(set(seeds) & set(demo_seeds(5, 160))) == 0
+    with pytest.raises(ValueError, match="bc_episodes"):
+        demo_seeds(0, 10**6)
+    with pytest.raises(ValueError, match="heuristic"):
+        collect_demonstrations("ippo", SMALL, [0])
+
+
+@pytest.mark.parametrize("algo", ["mappo", "rippo"])
+def test_cloning_fits_the_policy_to_the_teacher(algo):
+    """Cloning moves the SB3 policy (recurrent too, on whole UAV episodes) towards the teacher: the
+    held-out agreement rises well above the untrained network's."""
+    demos = collect_demonstrations("acmommt", SMALL, list(range(30)))
+    params = TrainParams(**TINY)
+    model = build_model(algo, make_training_env(SMALL, algo, params), params, seed=0)
+    before = clone(model.policy, demos, epochs=1, batch_size=64, learning_rate=1e-12, seed=0, validation=0.25)
+    after = clone(model.policy, demos, epochs=40, batch_size=64, learning_rate=3e-3, seed=0, validation=0.25)
+    assert before["validation_episodes"] == 8 and after["transitions"] == 30 * SMALL.max_steps * 3
+    assert after["val_accuracy"] > before["val_accuracy"] + 0.1
+    assert after["history"][-1]["train_loss"] < after["history"][0]["train_loss"]
+    critic = [p for n, p in model.policy.named_parameters() if n.startswith("value_net")]
+    assert critic and all(p.grad is None or not p.grad.abs().sum() for p in critic)  # the actor's loss only
+
+
+def test_distillation_weight_decays_linearly_to_zero():
+    assert distill_weight(2.0, 100, 0) == 2.0
+    assert distill_weight(2.0, 100, 50) == pytest.approx(1.0)
+    assert distill_weight(2.0, 100, 100) == 0.0 and distill_weight(2.0, 100, 500) == 0.0
+
+
+def test_the_env_labels_each_step_with_the_teachers_action():
+    from uav_marl.vec_env import TrainingEnv
+
+    env = TrainingEnv(SMALL, teacher="acmommt")
+    teacher = registry.get("acmommt").make_predictor()
+    obs, _ = env.reset(seed=1)
+    teacher.reset(SMALL, seed=0)
+    for _ in range(5):
+        expected, _ = teacher.predict(env.env.knowledge(), deterministic=True)
+        got = np.array([obs[a]["teacher_action"][0] for a in env.possible_agents])
+        np.testing.assert_array_equal(got, expected)
+        obs, *_ = env.step({a: 0 for a in env.possible_agents})  # the learner stays; the teacher still labels
+
+
+def test_critic_warmup_freezes_the_actor_only():
+    params = TrainParams(**TINY, teacher="acmommt", critic_warmup=10_000)
+    venv = make_training_env(SMALL, "mappo", params)
+    model = build_model("mappo", venv, params, seed=0)
+    actor = [p.detach().clone() for p in actor_parameters(model.policy)]
+    critic = {n: p.detach().clone() for n, p in model.policy.named_parameters() if n.startswith("vf_features")}
+    model.learn(2 * params.n_envs * params.n_steps * SMALL.n_uavs, callback=CriticWarmupCallback(10_000, SMALL.n_uavs))
+    assert all(torch.equal(a, p) for a, p in zip(actor, actor_parameters(model.policy)))
+    now = dict(model.policy.named_parameters())
+    assert any(not torch.equal(v, now[n]) for n, v in critic.items())
+    assert all(p.requires_grad for p in model.policy.parameters())  # thawed when training ends
+
+
+def test_kickstart_run_curve_starts_at_the_clone_and_distills(tmp_path):
+    params = dict(TINY, teacher="acmommt", bc_episodes=6, bc_epochs=2, critic_warmup=16, distill_coef=1.0,
+                  distill_until=10_000)
+    spec = RunSpec("mappo", "train", seed=0, timesteps=48, out=str(tmp_path), params=params, eval_every=16,
+                   eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, keep_checkpoints=2,
+                   overrides=dict(max_steps=8))
+    train(spec, progress=False)
+    run = spec.directory
+    info = json.loads((run / "imitation.json").read_text())
+    assert info["teacher"] == "acmommt" and info["clone"]["episodes"] == 6
+    import pandas as pd
+
+    curve = pd.read_csv(run / "learning_curve.csv")
+    teacher = curve[curve.source == "teacher"]
+    assert len(teacher) == 1 and teacher.env_steps.iloc[0] == 0 and teacher.action_mode.iloc[0] == "native"
+    assert set(curve[curve.source == "eval"].env_steps) >= {0, 16, 32, 48}
+    assert len(list((run / "checkpoints").glob("model_*.zip"))) == 2  # keep_checkpoints
+    meta = json.loads((run / "policy.json").read_text())
+    assert meta["params"]["teacher"] == "acmommt" and meta["params"]["distill_coef"] == 1.0
+
+
+def test_imitation_only_run_and_extension(tmp_path, capsys):
+    from uav_marl.errors import UsageError
+
+    base = dict(algo="ippo", scenario="train", seed=0, out=str(tmp_path), eval_every=16, eval_episodes=1,
+                final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=8))
+    with pytest.raises(UsageError, match="imitation only.*teacher"):
+        train(RunSpec(timesteps=0, params=dict(TINY), **base), progress=False)
+    params = dict(TINY, teacher="greedy", bc_episodes=3, bc_epochs=1)
+    final = train(RunSpec(timesteps=0, params=params, **base), progress=False)
+    run = tmp_path / "train__ippo__0"
+    assert set(final) == {"argmax", "sample", "spread"} and (run / "policy.json").exists()
+    assert json.loads((run / "run.json").read_text())["timesteps_env_run"] == 0
+    assert [p.name for p in (run / "checkpoints").glob("model_*.zip")] == ["model_000000000.zip"]
+    with pytest.raises(UsageError, match="started for 0"):  # an imitation-only run stays one
+        train(RunSpec(timesteps=32, params=params, **base), resume=True, progress=False)
+
+    rl = dict(base, out=str(tmp_path / "rl"))
+    train(RunSpec(timesteps=32, params=dict(TINY), **rl), progress=False)
+    run = tmp_path / "rl" / "train__ippo__0"
+    with pytest.raises(UsageError, match="--timesteps 32"):
+        train(RunSpec(timesteps=16, params=dict(TINY), **rl), resume=True, progress=False)
+    train(RunSpec(timesteps=64, params=dict(TINY), **rl), resume=True, progress=False)
+    assert "extending the run from 32 to 64" in capsys.readouterr().err
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["timesteps_env"] == 64 and meta["extended"] == [{"from": 32, "to": 64}]
+    assert (run / "final_eval_32.json").exists() and (run / "final_eval.json").exists()
+    import pandas as pd
+
+    evals = pd.read_csv(run / "learning_curve.csv").query("source == 'eval' and action_mode == 'argmax'")
+    assert list(evals.env_steps) == [0, 16, 32, 48, 64]  # continued from the final checkpoint at 32
+
+
+def test_bad_imitation_parameters_are_named():
+    with pytest.raises(ValueError, match="teacher must be a heuristic"):
+        TrainParams(teacher="mappo")
+    with pytest.raises(ValueError, match="distill_coef > 0 needs a teacher"):
+        TrainParams(distill_coef=0.5)
+    with pytest.raises(ValueError, match="bc_episodes"):
+        TrainParams(teacher="aco", bc_episodes=0)
+    with pytest.raises(ValueError, match="timesteps"):
+        registry.MethodSpec(name="x", kind="learned", params="a:b", sampler="a:b", algorithm="a:b", policy="a:b",
+                            timesteps=-1)

@@ -1,0 +1,287 @@
+"""Learned policies that start where a heuristic stops: demonstrations, behaviour cloning, and the
+safeguards that let reinforcement learning improve on the clone instead of forgetting it.
+
+- ``collect_demonstrations``: any registered heuristic (the *teacher*) plays episodes through the
+  one rollout (``uav_marl.rollout.run_episodes`` on the batched world); per UAV and step the window
+  the learner sees, its action mask and the teacher's action are recorded.
+- ``clone``: behaviour cloning of the learner's own SB3 policy object (the masked policies,
+  recurrent ones on whole UAV episodes), the shape of the ``imitation`` library's
+  ``bc.BC(policy=model.policy, ...)``: cross-entropy of the teacher's action under the policy's
+  own distribution (``policy.get_distribution(...).log_prob``, the actor half of
+  ``evaluate_actions``: the critic is not run, so demonstrations need no global state), with an
+  Adam optimizer of its own. ``imitation`` itself (1.0.1, the latest release) pins
+  ``gymnasium~=0.29`` and ``stable-baselines3~=2.2.1`` and cannot install beside this stack.
+- ``CriticWarmupCallback``: the first ``critic_warmup`` environment steps of reinforcement
+  learning update the critic only (the actor's parameters are frozen), so PPO's first policy
+  updates use a critic fitted on the cloned policy's own rollouts.
+- ``DistillationCallback``: after each rollout and before PPO's update, ``distill_epochs`` passes of
+  cross-entropy towards the teacher's action in the learner's own states (the env labels every
+  step, ``vec_env.TrainingEnv(teacher=...)``), weighted by ``distill_coef`` decaying linearly to 0
+  at ``distill_until`` environment steps: kickstarting (Schmitt et al. 2018) with the distillation
+  as an auxiliary phase (as in PPG) on the model's own optimizer, so SB3's ``train`` is used as it is.
+
+``uav_marl.learning.train`` runs all of it when ``TrainParams.teacher`` is set.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+
+from uav_marl import registry
+from uav_marl.config import ScenarioConfig
+from uav_marl.policies import CRITIC_PREFIXES
+from uav_marl.rollout import DEFAULT_BATCH, run_episodes
+
+#: Demonstration episodes of run seed ``s`` use seeds ``DEMO_SEED_BASE + DEMO_SEED_STRIDE * s + k``:
+#: far from every evaluation seed (10000+, 20000+, 21000+, 30000+) and from the training env's.
+DEMO_SEED_BASE = 1_000_000
+DEMO_SEED_STRIDE = 100_000
+
+
+def demo_seeds(run_seed: int, episodes: int) -> list[int]:
+    if episodes > DEMO_SEED_STRIDE:
+        raise ValueError(f"bc_episodes must be <= {DEMO_SEED_STRIDE}, got {episodes}")
+    return [DEMO_SEED_BASE + DEMO_SEED_STRIDE * int(run_seed) + k for k in range(episodes)]
+
+
+@dataclass
+class Demonstrations:
+    """A teacher's episodes: ``observations (E, T, n, C, L_o, L_o)`` float32, ``masks (E, T, n, 9)``
+    int8, ``actions (E, T, n)`` int64, and the teacher's own per-episode results (``run_episodes``
+    rows: rates and the return on the scenario's reward)."""
+
+    teacher: str
+    seeds: list[int]
+    observations: np.ndarray
+    masks: np.ndarray
+    actions: np.ndarray
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def __len__(self) -> int:
+        return len(self.seeds)
+
+    def summary(self) -> dict[str, float]:
+        keys = ("mean_uav_return", "observation_rate", "exploration_rate")
+        return {key: float(np.mean([e[key] for e in self.episodes])) for key in keys}
+
+
+def collect_demonstrations(teacher: str, config: ScenarioConfig, seeds: Sequence[int],
+                           params: dict[str, Any] | None = None, batch: int = DEFAULT_BATCH,
+                           progress: bool = False) -> Demonstrations:
+    """The heuristic ``teacher`` (its ``params``) on the episodes ``seeds`` of ``config``, recorded."""
+    from tqdm import tqdm
+
+    spec = registry.get(teacher)
+    if spec.learned:
+        raise ValueError(f"teacher must be a heuristic, got the learned method {teacher!r}")
+    if not seeds:
+        raise ValueError("collect_demonstrations needs at least one seed")
+    predictor = spec.make_predictor(params)
+    started = time.perf_counter()
+    obs_parts, mask_parts, action_parts, rows = [], [], [], []
+    seeds = [int(s) for s in seeds]
+    chunks = [seeds[i : i + batch] for i in range(0, len(seeds), batch)]
+    for chunk in tqdm(chunks, desc=f"demonstrations ({teacher})", unit="batch", disable=not progress):
+        steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+        def record(world, obs, actions, steps=steps):
+            steps.append((obs.copy(), world.masks.astype(np.int8), actions.copy()))
+
+        rows += run_episodes(predictor, config, chunk, method=teacher, batch=len(chunk), on_batch_step=record)
+        # steps: T entries of (B, n, ...) -> (B, T, n, ...)
+        obs_parts.append(np.stack([s[0] for s in steps], axis=1))
+        mask_parts.append(np.stack([s[1] for s in steps], axis=1))
+        action_parts.append(np.stack([s[2] for s in steps], axis=1).astype(np.int64))
+    return Demonstrations(teacher, seeds, np.concatenate(obs_parts), np.concatenate(mask_parts),
+                          np.concatenate(action_parts), rows, time.perf_counter() - started)
+
+
+# ---------------------------------------------------------------------------------- cloning
+def is_recurrent(policy) -> bool:
+    return hasattr(policy, "lstm_actor")
+
+
+def _log_probs(policy, obs: th.Tensor, masks: th.Tensor, actions: th.Tensor, sequences: int | None = None):
+    """Log-probabilities of ``actions`` under ``policy`` (and its probabilities); recurrent
+    policies get ``sequences`` whole sequences laid out sequence-major (sb3-contrib's layout)."""
+    batch = {"obs": obs, "action_mask": masks}
+    if sequences is None:
+        dist = policy.get_distribution(batch)
+    else:
+        lstm = policy.lstm_actor
+        shape = (lstm.num_layers, sequences, lstm.hidden_size)
+        zeros = (th.zeros(shape, device=obs.device), th.zeros(shape, device=obs.device))
+        # Each sequence is one whole UAV episode from the zero state: no resets inside a sequence
+        # (all-zero episode starts also take sb3-contrib's one-call LSTM path).
+        starts = th.zeros(len(obs), device=obs.device)
+        dist, _ = policy.get_distribution(batch, zeros, starts)
+    return dist.log_prob(actions), dist.distribution.probs
+
+
+def clone(policy, demos: Demonstrations, epochs: int = 8, batch_size: int = 512, learning_rate: float = 1e-3,
+          seed: int = 0, validation: float = 0.1, progress: bool = False) -> dict[str, Any]:
+    """Fit ``policy`` (an SB3 masked policy) to ``demos`` by cross-entropy; returns the statistics.
+
+    The last ``validation`` share of the episodes (at least one, when there are two or more) is held
+    out: its loss and accuracy (the policy's most probable available action = the teacher's) are
+    reported after every epoch. Recurrent policies train on whole UAV episodes from a zero state.
+    """
+    from tqdm import tqdm
+
+    if epochs < 1 or batch_size < 1 or not learning_rate > 0:
+        raise ValueError("clone: epochs and batch_size must be >= 1 and learning_rate > 0")
+    started = time.perf_counter()
+    device = policy.device
+    recurrent = is_recurrent(policy)
+    n_episodes = len(demos)
+    held = min(max(1, int(round(n_episodes * validation))), n_episodes - 1) if n_episodes > 1 and validation > 0 else 0
+    split = n_episodes - held
+    o, m, a = demos.observations, demos.masks, demos.actions
+    if recurrent:  # (E, T, n, ...) -> (E, n, T, ...): one sequence per UAV episode
+        o, m, a = (np.moveaxis(x, 2, 1) for x in (o, m, a))
+    lead = 3  # (E, n, T) or (E, T, n): flattened into items, sequence-major when recurrent
+
+    def flat(x, rows, dtype=th.float32):
+        return th.as_tensor(x[rows].reshape(-1, *x.shape[lead:]), dtype=dtype, device=device)
+
+    train_rows, val_rows = np.arange(split), np.arange(split, n_episodes)
+    X, M, A = flat(o, train_rows), flat(m, train_rows), flat(a, train_rows, th.long)
+    steps = o.shape[2] if recurrent else 1  # transitions per item (a whole UAV episode when recurrent)
+    per_batch = max(1, batch_size // steps)
+    items = len(X) // steps
+    val_sequences = len(val_rows) * o.shape[1] if recurrent else None
+    optimizer = th.optim.Adam(policy.parameters(), lr=learning_rate)
+    generator = th.Generator().manual_seed(int(seed))
+    history = []
+    policy.set_training_mode(True)
+    bar = tqdm(range(epochs), desc="behaviour cloning", unit="epoch", disable=not progress)
+    for epoch in bar:
+        order = th.randperm(items, generator=generator)
+        total, count = 0.0, 0
+        for first in range(0, items, per_batch):
+            chosen = order[first : first + per_batch]
+            if recurrent:
+                index = (chosen[:, None] * steps + th.arange(steps)[None, :]).flatten()
+                logp, _ = _log_probs(policy, X[index], M[index], A[index], sequences=len(chosen))
+            else:
+                logp, _ = _log_probs(policy, X[chosen], M[chosen], A[chosen])
+            loss = -logp.mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += float(loss.detach()) * len(logp)
+            count += len(logp)
+        row = {"epoch": epoch + 1, "train_loss": total / max(count, 1)}
+        if held:
+            row.update(_validate(policy, flat(o, val_rows), flat(m, val_rows), flat(a, val_rows, th.long),
+                                 val_sequences))
+        history.append(row)
+        bar.set_postfix({k: round(v, 3) for k, v in row.items() if k != "epoch"}, refresh=False)
+    policy.set_training_mode(False)
+    return {"teacher": demos.teacher, "episodes": n_episodes, "validation_episodes": held,
+            "transitions": int(np.prod(demos.actions.shape)), "epochs": epochs, "batch_size": batch_size,
+            "learning_rate": learning_rate, "history": history, "seconds": time.perf_counter() - started,
+            **{k: v for k, v in history[-1].items() if k != "epoch"}}
+
+
+def _validate(policy, obs, masks, actions, sequences: int | None) -> dict[str, float]:
+    with th.no_grad():
+        chunk = 8192 if sequences is None else None
+        if chunk is None:
+            logp, probs = _log_probs(policy, obs, masks, actions, sequences=sequences)
+        else:
+            parts = [_log_probs(policy, obs[i : i + chunk], masks[i : i + chunk], actions[i : i + chunk])
+                     for i in range(0, len(obs), chunk)]
+            logp, probs = th.cat([p[0] for p in parts]), th.cat([p[1] for p in parts])
+        accuracy = (probs.argmax(dim=1) == actions).float().mean()
+    return {"val_loss": float(-logp.mean()), "val_accuracy": float(accuracy)}
+
+
+# ---------------------------------------------------------------------------------- RL safeguards
+def actor_parameters(policy):
+    """The parameters that shape the action distribution (everything but the critic's)."""
+    return [p for name, p in policy.named_parameters() if not name.startswith(CRITIC_PREFIXES)]
+
+
+class CriticWarmupCallback(BaseCallback):
+    """The actor's parameters are frozen in every update whose rollout ends at or before
+    ``env_steps`` environment steps: PPO's value loss fits the critic, the policy does not move.
+    (With IPPO's shared window extractor only the value head is fitted then.)"""
+
+    def __init__(self, env_steps: int, n_uavs: int):
+        super().__init__()
+        self.warmup, self.n_uavs = int(env_steps), int(n_uavs)
+        self.frozen = False
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        frozen = self.num_timesteps // self.n_uavs <= self.warmup
+        if frozen != self.frozen or frozen:
+            for p in actor_parameters(self.model.policy):
+                p.requires_grad_(not frozen)
+            self.frozen = frozen
+        self.logger.record("imitation/actor_frozen", float(frozen))
+
+    def _on_training_end(self) -> None:
+        for p in actor_parameters(self.model.policy):
+            p.requires_grad_(True)
+
+
+def distill_weight(coef: float, until: int, env_steps: int) -> float:
+    """The distillation weight at ``env_steps``: ``coef`` decaying linearly to 0 at ``until``."""
+    return float(coef) * max(0.0, 1.0 - env_steps / float(until))
+
+
+class DistillationCallback(BaseCallback):
+    """After each rollout (before PPO's update on it): ``epochs`` passes over the rollout buffer
+    minimising ``w(t) * CE(teacher action | learner's state)`` with the model's own optimizer and
+    gradient clip, ``w(t) = distill_weight(coef, until, t)``; logs the weight, the cross-entropy and
+    the learner's agreement with the teacher (``imitation/*`` in SB3's logger)."""
+
+    def __init__(self, coef: float, until: int, epochs: int, n_uavs: int, batch_size: int):
+        super().__init__()
+        self.coef, self.until, self.epochs = float(coef), int(until), int(epochs)
+        self.n_uavs, self.batch_size = int(n_uavs), int(batch_size)
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        policy, buffer = self.model.policy, self.model.rollout_buffer
+        weight = distill_weight(self.coef, self.until, self.num_timesteps // self.n_uavs)
+        if not any(p.requires_grad for p in actor_parameters(policy)):
+            weight = 0.0  # the critic warm-up holds the actor where it is
+        self.logger.record("imitation/distill_weight", weight)
+        if weight <= 0:
+            return
+        recurrent = is_recurrent(policy)
+        policy.set_training_mode(True)
+        losses, agreement = [], []
+        for _ in range(self.epochs):
+            for data in buffer.get(self.batch_size):
+                obs = {"obs": data.observations["obs"], "action_mask": data.observations["action_mask"]}
+                teacher = data.observations["teacher_action"].long().flatten()
+                if recurrent:
+                    dist, _ = policy.get_distribution(obs, data.lstm_states.pi, data.episode_starts)
+                    valid = data.mask > 1e-8  # sb3-contrib pads sequences
+                else:
+                    dist = policy.get_distribution(obs)
+                    valid = th.ones_like(teacher, dtype=th.bool)
+                ce = -dist.log_prob(teacher)[valid].mean()
+                policy.optimizer.zero_grad()
+                (weight * ce).backward()
+                th.nn.utils.clip_grad_norm_(policy.parameters(), self.model.max_grad_norm)
+                policy.optimizer.step()
+                losses.append(float(ce.detach()))
+                agreement.append(float((dist.distribution.probs.argmax(dim=1) == teacher)[valid].float().mean()))
+        self.logger.record("imitation/distill_cross_entropy", float(np.mean(losses)))
+        self.logger.record("imitation/teacher_agreement", float(np.mean(agreement)))
