@@ -17,7 +17,7 @@ import numpy as np
 
 from uav_marl.config import ScenarioConfig
 from uav_marl.registry import build_dataclass
-from uav_marl.world import MOVES, TeamKnowledge
+from uav_marl.world import MOVES, TeamKnowledge, check_team_actions
 
 #: Unit direction of each action (stay = 0 vector).
 DIRECTIONS = MOVES / np.maximum(np.linalg.norm(MOVES, axis=1, keepdims=True), 1e-12)
@@ -61,7 +61,8 @@ class Controller:
     ) -> tuple[np.ndarray, Any]:
         if self.config is None or observation.config != self.config:
             self.reset(observation.config)
-        actions = np.asarray(self.act(observation, deterministic), dtype=np.int64)
+        actions = check_team_actions(self.act(observation, deterministic), observation.n_uavs,
+                                     f"{self.name}.act() output")
         # Never an unavailable action: fall back to stay (always available).
         ok = observation.action_masks[np.arange(len(actions)), actions].astype(bool)
         return np.where(ok, actions, 0), state

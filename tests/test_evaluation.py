@@ -164,8 +164,12 @@ def test_a_file_of_another_shape_is_refused(tmp_path):
     with pytest.raises(ev.HarnessError, match="not an episodes file"):
         run_tasks(tasks(), out, jobs=1)
     assert out.read_text() == "method,params,scen\n"  # left as it was
-    out.write_text("method,params,scen")  # an interrupted first write: repaired, then run
+    out.write_text("method,params,ru")  # an interrupted first write (a prefix of the header): repaired, then run
     assert run_tasks(tasks(), out, jobs=1) == 8
+    out.write_bytes(b"\x89PNG garbage without a newline")  # not ours: refused, not emptied
+    with pytest.raises(ev.HarnessError, match="not an episodes file"):
+        run_tasks(tasks(), out, jobs=1)
+    assert out.read_bytes() == b"\x89PNG garbage without a newline"
     with pytest.raises(ev.HarnessError, match="is a directory"):
         run_tasks(tasks(), tmp_path, jobs=1)
 
@@ -217,3 +221,98 @@ def test_zero_valued_keys_are_rows_like_any_other(tmp_path):
     assert run_tasks(nocom, out, jobs=1) == 2
     assert run_tasks(nocom, out, jobs=1) == 0
     assert (ev.read_rows(out).comm_radius == 0).all()
+
+
+def test_a_file_of_random_bytes_is_refused_untouched_and_named(tmp_path):
+    out = tmp_path / "ep.csv"
+    data = np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes()
+    out.write_bytes(data)
+    with pytest.raises(ev.HarnessError, match=f"{out} is not an episodes file"):
+        run_tasks(tasks(), out, jobs=1)
+    assert out.read_bytes() == data  # not cut before it is refused
+    assert not (tmp_path / ".ep.csv.lock").exists()
+
+
+def test_an_invalid_utf8_byte_is_one_damaged_row_reported_by_line(tmp_path, capsys):
+    out = tmp_path / "ep.csv"
+    run_tasks(tasks(), out, jobs=1)
+    lines = out.read_bytes().split(b"\n")
+    lines[2] = lines[2].replace(b"random", b"rand\xffom", 1)  # one byte in one key of row 3
+    out.write_bytes(b"\n".join(lines))
+    capsys.readouterr()
+    assert run_tasks(tasks(), out, jobs=1) == 1  # that episode runs again, nothing else
+    assert "damaged row(s) ignored (line 3)" in capsys.readouterr().err
+    assert len(ev.read_rows(out, warn=False)) == 8
+
+
+def test_no_lock_file_or_header_only_file_is_left_behind(tmp_path):
+    out = tmp_path / "ep.csv"
+    with pytest.raises(ValueError):  # a failing run before its first row
+        with ev.RowWriter(out):
+            raise ValueError("boom")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    run_tasks(tasks(), out, jobs=1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ep.csv"]
+    run_tasks(tasks(), out, jobs=1)  # a rerun with nothing to do keeps the rows
+    assert len(ev.read_rows(out)) == 8 and sorted(p.name for p in tmp_path.iterdir()) == ["ep.csv"]
+
+
+def test_seeds_beyond_2_to_the_53_are_integers_end_to_end(tmp_path):
+    out = tmp_path / "ep.csv"
+    big = 2**63 - 2
+    work = [EpisodeTask("random", "20x20", 2, big + k, overrides={"max_steps": 5}) for k in range(2)]
+    assert run_tasks(work, out, jobs=1) == 2
+    df = ev.read_rows(out)
+    assert sorted(df.seed.tolist()) == [big, big + 1]
+    assert run_tasks(work, out, jobs=1) == 0  # found again: nothing appended
+    assert len(ev.summarize(ev.rows_of(work, df))) == 1
+
+
+def test_workers_are_capped_at_the_work_and_the_cores(monkeypatch):
+    import os
+
+    seen = {}
+
+    class Pool:
+        def __init__(self, max_workers, initializer):
+            seen["workers"] = max_workers
+            raise RuntimeError("stop")
+
+    monkeypatch.setattr(ev, "ProcessPoolExecutor", Pool)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
+    with pytest.raises(RuntimeError):
+        list(ev.parallel_map(abs, [1, 2, 3], jobs=500))
+    assert seen["workers"] == 3
+    with pytest.raises(RuntimeError):
+        list(ev.parallel_map(abs, list(range(10)), jobs=500))
+    assert seen["workers"] == 4
+    assert list(ev.parallel_map(abs, [-1], jobs=500)) == [(-1, 1)]  # one item: in this process
+
+
+BAD_ACTIONS = {"fractional": 2.7, "too large": 9, "negative": -1, "nan": float("nan"), "text": "E",
+               "too many": "extra"}
+
+
+@pytest.mark.parametrize("kind", list(BAD_ACTIONS))
+def test_a_controller_returning_bad_actions_is_named_not_truncated(kind, tmp_path):
+    from baselines.base import Controller
+    from uav_marl import registry
+
+    value = BAD_ACTIONS[kind]
+
+    class Bad(Controller):
+        name = "bad-actions"
+
+        def act(self, knowledge, deterministic):
+            if value == "extra":
+                return np.zeros(knowledge.n_uavs + 2, dtype=int)
+            return [value] * knowledge.n_uavs
+
+    registry.register("bad-actions", kind="heuristic", predictor=Bad, params="baselines.base:NoParams")
+    try:
+        out = tmp_path / "ep.csv"
+        with pytest.raises(ValueError, match="bad-actions.act\\(\\) output must be"):
+            run_tasks([EpisodeTask("bad-actions", "20x20", 2, 0, overrides={"max_steps": 3})], out, jobs=1)
+        assert not out.exists()  # no row written, no header left behind
+    finally:
+        registry.unregister("bad-actions")

@@ -296,6 +296,26 @@ def test_model_files_are_checked_against_the_method(tmp_path):
     for method, path, needle in cases:
         with pytest.raises(HarnessError, match=needle):
             make_predictor(method, model=path)
+    # A policy JSON with a field missing or of the wrong kind: named, with what is allowed.
+    import copy
+
+    info = json.loads((run / "policy.json").read_text())
+    edits = [
+        (lambda d: d.pop("params"), "field 'params' is missing"),
+        (lambda d: d.pop("obs_size"), "field 'obs_size' is missing"),
+        (lambda d: d["params"].update(channels=16.5), "channels must be an integer"),
+        (lambda d: d["params"].update(channels="abc"), "channels must be a finite number"),
+        (lambda d: d.update(obs_size=6), "'obs_size' must be an odd integer"),
+        (lambda d: d.update(obs_channels="3"), "'obs_channels' must be 3"),
+    ]
+    for edit, needle in edits:
+        broken = copy.deepcopy(info)
+        edit(broken)
+        (tmp_path / "broken.json").write_text(json.dumps(broken))
+        (tmp_path / "broken.pt").write_bytes((run / "policy.pt").read_bytes())
+        with pytest.raises(HarnessError, match=needle) as caught:
+            make_predictor("ippo", model=tmp_path / "broken.json")
+        assert "broken.json" in str(caught.value)
     # Weights replaced or damaged behind their JSON: the hash says so.
     pt = run / "policy.pt"
     pt.write_bytes(pt.read_bytes()[:-10])
@@ -336,3 +356,37 @@ def test_the_cheaper_critic_trains_exactly_like_the_pooling_one():
         model.learn(2 * params.n_envs * config.n_uavs * params.n_steps)
         weights.append(torch.cat([p.detach().flatten() for p in model.policy.parameters()]))
     assert torch.equal(weights[0], weights[1])
+
+
+def test_resume_keeps_the_runs_cadence_and_settings_and_says_when_it_starts_over(tmp_path, capsys):
+    import shutil
+
+    from uav_marl.cli import main
+    from uav_marl.errors import UsageError
+
+    params = tmp_path / "p.json"
+    params.write_text(json.dumps({"ippo": TINY}))
+    out = str(tmp_path / "runs")
+    first = ["train", "--algo", "ippo", "--timesteps", "16", "--eval-every", "16", "--checkpoint-every", "16",
+             "--eval-episodes", "1", "--params", str(params), "--out", out]
+    assert main(first) == 0
+    run = tmp_path / "runs" / "train__ippo__0"
+    # --resume alone: the run's own parameters and cadence; a larger budget extends it.
+    assert main(["train", "--algo", "ippo", "--resume", "--timesteps", "32", "--out", out]) == 0
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["eval_every"] == 16 and meta["params"]["hidden"] == TINY["hidden"] and meta["timesteps_env"] == 32
+    capsys.readouterr()
+    assert main(["train", "--algo", "ippo", "--resume", "--eval-every", "8", "--out", out]) == 2
+    assert "started with --eval-every 16" in capsys.readouterr().err
+    assert main(["train", "--algo", "ippo", "--seed", "3", "--resume", "--out", out]) == 2  # no such run
+    assert main(["train", "--algo", "mappo", "--resume", "--out", out]) == 2  # another algorithm's folder
+    assert "holds no run" in capsys.readouterr().err
+    shutil.rmtree(run / "checkpoints")
+    (run / "final_eval.json").unlink()
+    (run / "model.zip").unlink()
+    spec = RunSpec("ippo", "train", 0, 32, out, dict(TINY), eval_every=16, eval_episodes=1, checkpoint_every=16)
+    with pytest.raises(UsageError, match="--eval-every 16"):
+        train(RunSpec("ippo", "train", 0, 32, out, dict(TINY), eval_every=8, eval_episodes=1, checkpoint_every=16),
+              resume=True, progress=False)
+    train(spec, resume=True, progress=False)
+    assert "no checkpoint to resume from; starting from 0" in capsys.readouterr().err

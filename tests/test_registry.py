@@ -165,3 +165,51 @@ def test_the_tuned_method_carries_the_committed_studys_best_parameters():
     assert best["method"] == spec.variant_of == "mappo-shared-refresh"
     assert dict(spec.defaults) == best["params"]
     assert dict(spec.overrides) == {"tracking_reward": "shared", "exploration_reward": "refresh"}
+
+
+PLUGIN_CASES = {  # module text -> what the one line says
+    "raise RuntimeError('boom')": "failed to load: RuntimeError: boom",
+    "from uav_marl.registry import register\nfrom baselines.base import RandomController, NoParams\n"
+    "register('acmommt', kind='heuristic', predictor=RandomController, params=NoParams)":
+        "'acmommt' is already registered",
+    None: "is not found",
+}
+
+
+@pytest.mark.parametrize("text", list(PLUGIN_CASES), ids=["raises", "duplicate", "missing"])
+def test_a_broken_plugin_is_one_line_and_help_still_answers(text, tmp_path):
+    """Console script, plugin in the current folder and no PYTHONPATH (the README's example)."""
+    import os
+    import shutil
+
+    if text is not None:
+        (tmp_path / "broken_plugin.py").write_text(text + "\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["UAV_MARL_PLUGINS"] = "broken_plugin"
+    exe = shutil.which("uav-marl") or pytest.skip("uav-marl console script not installed")
+    out = tmp_path / "e.csv"
+    run = subprocess.run([exe, "evaluate", "--method", "random", "--episodes", "1", "--out", str(out)],
+                         capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert run.returncode == 2 and not out.exists()
+    assert run.stderr.count("\n") == 1 and PLUGIN_CASES[text] in run.stderr, run.stderr
+    for flag in ("--version", "--help"):
+        ok = subprocess.run([exe, flag], capture_output=True, text=True, env=env, cwd=tmp_path)
+        assert ok.returncode == 0 and ok.stdout and "warning: UAV_MARL_PLUGINS" in ok.stderr
+
+
+def test_a_plugin_in_the_current_folder_needs_no_pythonpath_and_no_sampler(tmp_path):
+    import os
+    import shutil
+
+    (tmp_path / "cwd_plugin.py").write_text(
+        "from uav_marl.registry import register\nfrom baselines.base import RandomController, NoParams\n"
+        "register('cwd-random', kind='heuristic', predictor=RandomController, params=NoParams)\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["UAV_MARL_PLUGINS"] = "cwd_plugin"
+    exe = shutil.which("uav-marl") or pytest.skip("uav-marl console script not installed")
+    run = subprocess.run([exe, "evaluate", "--method", "cwd-random", "--uavs", "2", "--episodes", "1",
+                          "--out", "e.csv"], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    tune = subprocess.run([exe, "tune", "--method", "cwd-random", "--trials", "1", "--storage",
+                           f"sqlite:///{tmp_path}/s.db"], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert tune.returncode == 2 and "has no Optuna sampler" in tune.stderr and tune.stderr.count("\n") == 1

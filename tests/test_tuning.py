@@ -232,3 +232,13 @@ def test_learned_trials_are_not_pruned_in_the_first_third_of_their_budget(tmp_pa
     assert not trial.should_prune()  # far below the median, but inside the warm-up
     trial.report(0.1, 10_000)
     assert trial.should_prune()
+
+
+def test_a_short_password_is_masked_only_where_it_stands(tmp_path):
+    """The password "p": masked in the URL, not in every word with a p (psycopg 3 is what a plain
+    postgresql:// URL needs since SQLAlchemy 2.1; the test extra installs it)."""
+    r = tune(tmp_path, "--method", "aco", "--trials", "1", "--storage", "postgresql://u:p@127.0.0.1:1/db")
+    assert r.returncode == 2
+    line = r.stderr.strip()
+    assert "cannot open storage postgresql://u:***@127.0.0.1:1/db" in line and "***ort" not in line, line
+    assert "Failed to import DB access module" not in line  # the driver is there

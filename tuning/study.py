@@ -73,9 +73,22 @@ def _looks_like_url(url: str) -> bool:
 
 
 def resolve_storage_url(url: str | None) -> str:
+    """The storage URL to open: ``url``, ``$UAV_MARL_STORAGE`` or the default SQLite file.
+
+    SQLite: a relative path's folder is created (like every output under ``runs/``); an absolute
+    path's folder must exist (``UsageError`` otherwise: nothing is created at the file-system root).
+    A plain ``postgresql://`` URL uses SQLAlchemy's default driver (psycopg 3 since SQLAlchemy 2.1;
+    the ``[postgres]`` extra installs it and psycopg2); ``postgresql+psycopg2://`` picks psycopg2.
+    """
     url = url or os.environ.get("UAV_MARL_STORAGE") or DEFAULT_STORAGE
     if url.startswith("sqlite:///"):
-        Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
+        path = Path(url[len("sqlite:///"):])
+        if path.is_absolute():
+            if not path.parent.is_dir():
+                raise UsageError(f"--storage {url}: folder {path.parent} does not exist; create it or name "
+                                 "another file (a relative path's folder is created)")
+        else:
+            path.parent.mkdir(parents=True, exist_ok=True)
         return url
     password = os.environ.get("UAV_MARL_DB_PASSWORD")
     if password:
@@ -118,13 +131,16 @@ def open_storage(url: str, heartbeat: int = 30) -> optuna.storages.RDBStorage:
 
 
 def redact_text(text: str, url: str) -> str:
+    """``text`` with the URL and its ``:password@`` part masked (only there: a short password is
+    not masked wherever its letters occur)."""
     try:
         from sqlalchemy.engine import make_url
 
         password = make_url(url).password
     except Exception:
         password = None
-    return text.replace(password, "***") if password else text
+    text = text.replace(url, redact(url))
+    return text.replace(f":{password}@", ":***@") if password else text
 
 
 # ---------------------------------------------------------------------------------- objective
@@ -369,6 +385,9 @@ def _tune(args) -> None:
     if args.heldout and registry.get(args.method).learned:
         raise UsageError("--heldout compares parameter sets of a heuristic; for a learned method train the "
                          "best parameters with 'uav-marl train --params best_params.json' and evaluate them")
+    if registry.get(args.method).sampler is None:
+        raise UsageError(f"method {args.method!r} has no Optuna sampler; register it with "
+                         "sampler='package.module:function' to tune it")
     name = args.study_name or f"{args.method}__{args.scenario}__{'pareto' if args.pareto else args.metric}"
     url = resolve_storage_url(args.storage)
     storage = open_storage(url, args.heartbeat)  # fails here, before any trial, if it cannot open
@@ -431,11 +450,11 @@ def add_commands(sub) -> None:
                        description="Optuna study of one method's parameters, evaluated by the harness; "
                                    "reruns continue the study.",
                        epilog="example: uav-marl tune --method aco --trials 50 --jobs 2 --heldout 20")
-    t.add_argument("--method", required=True, choices=registry.names())
+    t.add_argument("--method", required=True, choices=registry.names(), help="method name (uav_marl.registry)")
     t.add_argument("--trials", type=int, default=50, help="finished trials the study ends with, in all")
     t.add_argument("--jobs", type=int, default=1, help="worker processes on this machine")
     t.add_argument("--storage", default=None, help="Optuna storage URL (default: sqlite:///runs/tuning/studies.db)")
-    t.add_argument("--study-name", default=None)
+    t.add_argument("--study-name", default=None, help="Optuna study name (default: METHOD__SCENARIO__METRIC)")
     t.add_argument("--scenario", default="20x20", choices=list(SCENARIOS), help="scenario each trial is evaluated on")
     t.add_argument("--uavs", type=int, nargs="+", default=[4, 8], help="UAV counts each trial is evaluated on")
     t.add_argument("--episodes", type=int, default=5, help="episodes per UAV count (seeds SEED_BASE + k)")

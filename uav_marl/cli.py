@@ -13,11 +13,21 @@ from typing import Sequence
 from uav_marl.errors import UsageError
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a flag's default once: not where the help text already says it, and not ``None``."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default is None or action.default is False or "default" in text:
+            return text
+        return super()._get_help_string(action)
+
+
 class _Parser(argparse.ArgumentParser):
     """One-line errors (exit 2) and defaults shown in every ``--help``."""
 
     def __init__(self, *args, **kwargs):
-        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        kwargs.setdefault("formatter_class", _HelpFormatter)
         super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # one line, exit 2 (argparse's default prints the usage too)
@@ -36,12 +46,12 @@ def _add_render(sub) -> None:
     p.add_argument("--policy", default="random", choices=registry.names(), help="method")
     p.add_argument("--model", default=None, help="learned methods: a policy .json or trusted SB3 .zip")
     p.add_argument("--action-mode", default=None, choices=ACTION_MODES, help="learned methods")
-    p.add_argument("--scenario", default="train", choices=list(SCENARIOS))
+    p.add_argument("--scenario", default="train", choices=list(SCENARIOS), help="scenario name")
     p.add_argument("--uavs", type=int, default=None, help="UAV count (default: the scenario's)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="first episode seed (episode k uses seed + k)")
     p.add_argument("--steps", type=int, default=None, help="steps to render (default: a whole episode)")
     p.add_argument("--agent", default=None, help="render one UAV's maps, e.g. uav_0 (default: team view)")
-    p.add_argument("--fps", type=int, default=5)
+    p.add_argument("--fps", type=int, default=5, help="GIF frames per second")
     p.add_argument("--out", default="episode.gif", help="a .gif file")
     p.set_defaults(func=_render)
 
@@ -116,6 +126,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    import warnings
+
+    from uav_marl.errors import PluginWarning
+
+    warnings.simplefilter("ignore", PluginWarning)  # said below, once, as one line
+    from uav_marl.registry import PLUGIN_ERRORS
+
+    if PLUGIN_ERRORS:  # --help and --version still answer; nothing else runs without its plugins
+        words = sys.argv[1:] if argv is None else list(argv)
+        asks_help = not words or any(w in ("-h", "--help", "--version") for w in words)
+        for message in PLUGIN_ERRORS:
+            print(f"uav-marl: {'warning' if asks_help else 'error'}: {message}", file=sys.stderr)
+        if not asks_help:
+            return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -258,16 +258,38 @@ def chunks(tasks: Sequence[EpisodeTask]) -> list[list[EpisodeTask]]:
 
 
 # ---------------------------------------------------------------------------------- CSV files
+def _check_header(path: Path) -> None:
+    """``HarnessError`` naming ``path`` unless its first line is the harness's header (read as
+    bytes: nothing is changed in a file that is not an episodes file)."""
+    with open(path, "rb") as f:
+        first = f.readline(4096).rstrip(b"\r\n")
+    if first != ",".join(ROW_FIELDS).encode():
+        raise HarnessError(f"{path} is not an episodes file of this version (its first line is not the harness's "
+                           "header); write to a new file")
+
+
 def _repair_tail(path: Path) -> None:
-    """Drop a partial last line left by an interrupted write."""
+    """Drop a partial last line left by an interrupted write (of a file whose header is checked;
+    a first write cut inside the header leaves a prefix of it, which is emptied)."""
+    with open(path, "rb") as f:
+        start = f.read(4096)
+    if b"\n" not in start and ",".join(ROW_FIELDS).encode().startswith(start):
+        with open(path, "rb+") as f:
+            f.truncate(0)
+        return
+    _check_header(path)
     with open(path, "rb+") as f:
         data = f.read()
         if data and not data.endswith(b"\n"):
             f.truncate(data.rfind(b"\n") + 1)
 
 
-_NUMERIC = {"width", "height", "n_uavs", "n_targets", "sensing_radius", "comm_radius", "seed", "steps",
-            "wall_seconds", *METRICS}
+_INTEGER = ("width", "height", "n_uavs", "n_targets", "seed", "steps")  # parsed as int: seeds up to 2^63 - 1
+_NUMERIC = {"sensing_radius", "comm_radius", "wall_seconds", *METRICS}
+#: Episode seeds are integers in 0..MAX_SEED (the CSV's int64 column).
+MAX_SEED = 2**63 - 1
+#: Episodes per setting one command plans (larger studies: several --seed ranges).
+MAX_EPISODES = 100_000
 
 
 def read_rows(path: str | Path, warn: bool = True):
@@ -284,16 +306,23 @@ def read_rows(path: str | Path, warn: bool = True):
         return pd.DataFrame(columns=list(ROW_FIELDS))
     if path.is_dir():
         raise HarnessError(f"{path} is a directory, not an episodes file")
-    with open(path, newline="") as f:
+    _check_header(path)
+    # Bytes that are not UTF-8 stay as surrogates, so that such a row is reported like any damage.
+    with open(path, newline="", errors="surrogateescape") as f:
         reader = csv.reader(f)
-        header = next(reader, [])
-        if tuple(header) != ROW_FIELDS:
-            raise HarnessError(f"{path} is not an episodes file of this version (its header differs); "
-                               "write to a new file")
+        next(reader, [])
         rows, bad, seen = [], [], set()
-        for line, values in enumerate(reader, start=2):
-            if len(values) != len(ROW_FIELDS):
-                if line > 1 and values:
+        while True:
+            try:
+                values = next(reader)
+            except StopIteration:
+                break
+            except csv.Error:  # e.g. a field past csv's size limit: garbage
+                bad.append(reader.line_num)
+                continue
+            line = reader.line_num
+            if len(values) != len(ROW_FIELDS) or any(_undecodable(v) for v in values):
+                if values:
                     bad.append(line)
                 continue
             row = dict(zip(ROW_FIELDS, values))
@@ -302,6 +331,10 @@ def read_rows(path: str | Path, warn: bool = True):
                     raise ValueError
                 for name in _NUMERIC:
                     row[name] = float(row[name])
+                for name in _INTEGER:
+                    row[name] = int(row[name])
+                    if not -MAX_SEED - 1 <= row[name] <= MAX_SEED:
+                        raise ValueError
             except ValueError:
                 bad.append(line)
                 continue
@@ -318,6 +351,11 @@ def read_rows(path: str | Path, warn: bool = True):
     for name in ("width", "height", "n_uavs", "n_targets", "seed", "steps"):
         df[name] = df[name].astype("int64")
     return df
+
+
+def _undecodable(text: str) -> bool:
+    """A field holding bytes that were not UTF-8 (``surrogateescape``)."""
+    return any("\udc80" <= c <= "\udcff" for c in text)
 
 
 def row_key(row) -> tuple[str, ...]:
@@ -353,34 +391,68 @@ class RowWriter:
         self.path = Path(path)
         if self.path.is_dir():
             raise HarnessError(f"{self.path} is a directory; give a file name")
+        if self.path.is_dir():
+            raise HarnessError(f"{self.path} is a directory, not an episodes file")
+        self._lock_path = self.path.with_name(f".{self.path.name}.lock")
+        self._lock = self._take_lock()
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._lock = open(self.path.with_name(f".{self.path.name}.lock"), "w")
-        except OSError as exc:
-            raise HarnessError(f"cannot write {self.path}: {exc.strerror}") from None
-        try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self._lock.close()
-            raise HarnessError(f"{self.path} is being written by another run; wait for it or use another file") \
-                from None
+            if self.path.exists() and self.path.stat().st_size:
+                _repair_tail(self.path)
+        except BaseException:
+            self._release_lock()
+            raise
         new = not self.path.exists() or self.path.stat().st_size == 0
-        if not new:
-            _repair_tail(self.path)
+        self._created = not self.path.exists()
+        self.rows = 0
         self._file = open(self.path, "a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=ROW_FIELDS, lineterminator="\n")
         if new:
             self._writer.writeheader()
             self._file.flush()
 
+    def _take_lock(self):
+        """The lock file, held (``flock``); a lock file removed by the writer before us while we
+        waited is not a lock: take the one now at its path."""
+        for _ in range(100):
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                lock = open(self._lock_path, "a")
+            except OSError as exc:
+                raise HarnessError(f"cannot write {self.path}: {exc.strerror}") from None
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                lock.close()
+                raise HarnessError(f"{self.path} is being written by another run; wait for it or use another "
+                                   "file") from None
+            try:
+                same = os.stat(self._lock_path).st_ino == os.fstat(lock.fileno()).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                return lock
+            lock.close()
+        raise HarnessError(f"cannot lock {self.path}")  # pragma: no cover
+
+    def _release_lock(self) -> None:
+        """Remove the lock file while holding it (nothing is left behind), then release it."""
+        try:
+            self._lock_path.unlink(missing_ok=True)
+        except OSError:
+            pass
+        self._lock.close()
+
     def write(self, row: dict[str, Any]) -> None:
         self._writer.writerow(row)
         self._file.flush()
         os.fsync(self._file.fileno())
+        self.rows += 1
 
     def close(self) -> None:
         self._file.close()
-        self._lock.close()
+        if self._created and not self.rows:  # a header-only file this writer made: not left behind
+            self.path.unlink(missing_ok=True)
+        self._release_lock()
 
     def __enter__(self):
         return self
@@ -429,10 +501,21 @@ def _one_thread_call(fn, item):
     return fn(item)
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity, where the system reports one)."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def parallel_map(fn, items: Sequence, jobs: int = 1, initializer=worker_initializer, scheduler=None):
     """``(item, fn(item))`` as each finishes: the one runner of the suite's independent work.
 
-    Local: ``jobs > 1`` runs them in worker processes (one thread each, ended if this process dies).
+    Local: ``jobs > 1`` runs them in worker processes (one thread each, ended if this process dies),
+    at most one per item and per usable core.
     With a Dask scheduler (``scheduler``: an address or a connected client, or ``$UAV_MARL_SCHEDULER``;
     e.g. ``tcp://host:8786``;
     ``dask-jobqueue`` starts such clusters on SLURM / PBS) the items go to its workers instead; the
@@ -451,6 +534,7 @@ def parallel_map(fn, items: Sequence, jobs: int = 1, initializer=worker_initiali
         finally:
             client.close()
         return
+    jobs = min(jobs, len(items), usable_cores())  # never more workers than work, or than cores
     if jobs <= 1:
         for item in items:
             yield item, fn(item)
@@ -660,12 +744,15 @@ def check_method_params(method: str, params: dict[str, Any], source: str = "para
 def _check_common(args) -> None:
     if args.uavs is not None and any(u < 1 for u in args.uavs):
         raise HarnessError(f"--uavs must all be >= 1, got {args.uavs}")
-    if args.episodes is not None and args.episodes < 1:
-        raise HarnessError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.episodes is not None and not 1 <= args.episodes <= MAX_EPISODES:
+        raise HarnessError(f"--episodes must be in 1..{MAX_EPISODES} per setting (split a larger study over "
+                           f"--seed ranges), got {args.episodes}")
     if args.jobs < 1:
         raise HarnessError(f"--jobs must be >= 1, got {args.jobs}")
-    if args.seed < 0:
-        raise HarnessError(f"--seed must be >= 0, got {args.seed}")
+    last = args.seed + (args.episodes or PAPER_EPISODES) - 1
+    if args.seed < 0 or last > MAX_SEED:
+        raise HarnessError(f"--seed must be >= 0 and the last episode's seed (--seed + --episodes - 1) at most "
+                           f"2^63 - 1 = {MAX_SEED}, got --seed {args.seed}")
 
 
 def method_tasks(method: str, scenario: str, uavs: Sequence[int], episodes: int, seed: int,
@@ -752,12 +839,12 @@ def add_commands(sub) -> None:
                        description="Run one method through the harness; one CSV row per episode.",
                        epilog="example: uav-marl evaluate --method acmommt --scenario 20x20 --uavs 4 8 "
                               "--episodes 10 --out my_eval/episodes.csv")
-    p.add_argument("--method", required=True, choices=methods)
-    p.add_argument("--scenario", default="20x20", choices=list(SCENARIOS))
+    p.add_argument("--method", required=True, choices=methods, help="method name (uav_marl.registry)")
+    p.add_argument("--scenario", default="20x20", choices=list(SCENARIOS), help="scenario name")
     p.add_argument("--uavs", type=int, nargs="+", default=None, help="UAV counts (default: the scenario's)")
-    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--episodes", type=int, default=10, help="episodes per setting")
     p.add_argument("--seed", type=int, default=SEED_BASE, help="first episode seed")
-    p.add_argument("--jobs", type=int, default=default_jobs)
+    p.add_argument("--jobs", type=int, default=default_jobs, help="worker processes (capped at the cores)")
     p.add_argument("--params", default=None, help="JSON file of parameters (e.g. from uav-marl tune)")
     p.add_argument("--model", default=None,
                    help="learned methods: a policy .json (shipped format) or a trusted SB3 .zip; "
@@ -776,11 +863,12 @@ def add_commands(sub) -> None:
     b.add_argument("--quick", action="store_true", help="a small version (2 UAV counts, 2 episodes)")
     b.add_argument("--methods", nargs="+", default=None, choices=methods,
                    help="default: every heuristic and every learned method with shipped models")
-    b.add_argument("--scales", nargs="+", default=list(PAPER_SCALES), choices=list(SCENARIOS))
-    b.add_argument("--uavs", type=int, nargs="+", default=None)
-    b.add_argument("--episodes", type=int, default=None)
+    b.add_argument("--scales", nargs="+", default=list(PAPER_SCALES), choices=list(SCENARIOS),
+                   help="grid scales of Fig. 7")
+    b.add_argument("--uavs", type=int, nargs="+", default=None, help="UAV counts")
+    b.add_argument("--episodes", type=int, default=None, help="episodes per setting")
     b.add_argument("--seed", type=int, default=SEED_BASE, help="first episode seed")
-    b.add_argument("--jobs", type=int, default=default_jobs)
+    b.add_argument("--jobs", type=int, default=default_jobs, help="worker processes (capped at the cores)")
     b.add_argument("--params", default=None, help="JSON file {method: {param: value}}")
     b.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES,
                    help="learned methods: how actions are picked from the policy")

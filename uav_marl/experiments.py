@@ -526,15 +526,15 @@ def add_commands(sub) -> None:
     learned = registry.names("learned")
     c.add_argument("--algos", nargs="+", default=list(registry.names("learned", variants=False)), choices=learned,
                    help="learned methods (default: those that are no variant, the paper's four)")
-    c.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    c.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4], help="training seeds")
     c.add_argument("--timesteps", type=int, default=None,
                    help="environment steps per run (default: each method's, 100000 for the paper's four)")
     c.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
     c.add_argument("--keep-checkpoints", type=int, default=None,
                    help="keep only each run's newest N checkpoints (run folders small enough to commit)")
     c.add_argument("--title", default=FIG4_TITLE, help="the figure's title")
-    c.add_argument("--eval-episodes", type=int, default=5)
-    c.add_argument("--jobs", type=int, default=2)
+    c.add_argument("--eval-episodes", type=int, default=5, help="episodes per periodic evaluation")
+    c.add_argument("--jobs", type=int, default=2, help="worker processes (capped at the cores)")
     c.add_argument("--params", default=None, help="JSON file {algo: {TrainParams field: value}}")
     c.add_argument("--out", default="runs/convergence", help="the committed results: results/convergence")
     c.add_argument("--ship", action="store_true", help="copy the finished policies to results/models/")
@@ -547,12 +547,12 @@ def add_commands(sub) -> None:
                          description="Fig. 5: one episode of a method on the training scenario; the team's "
                                      "probability and search-status maps at t = 30 and t = 180.",
                          epilog="example: uav-marl experiment fig5 --method mappo --out results/paper")
-    f5.add_argument("--method", default="mappo", choices=registry.names())
+    f5.add_argument("--method", default="mappo", choices=registry.names(), help="method name (uav_marl.registry)")
     f5.add_argument("--model", default=None, help="learned: a policy .json (default: the first shipped seed)")
     f5.add_argument("--action-mode", default=None, choices=ACTION_MODES,
                     help=f"learned (default {DEFAULT_ACTION_MODE})")
     f5.add_argument("--seed", type=int, default=SEED_BASE, help="episode seed")
-    f5.add_argument("--out", default="runs/paper")
+    f5.add_argument("--out", default="runs/paper", help="output folder")
     f5.set_defaults(func=_fig5)
 
     f6 = esub.add_parser("fig6", help="Fig. 6: metrics against the sensing radius, with and without communication",
@@ -561,12 +561,13 @@ def add_commands(sub) -> None:
                          epilog="example: uav-marl experiment fig6 --episodes 10 --out results/paper/fig6")
     f6.add_argument("--methods", nargs="+", default=None, choices=registry.names(),
                     help="default: every shipped learned method, acmommt and aco")
-    f6.add_argument("--radii", type=float, nargs="+", default=list(FIG6_RADII))
+    f6.add_argument("--radii", type=float, nargs="+", default=list(FIG6_RADII), help="sensing radii R_s")
     f6.add_argument("--episodes", type=int, default=10, help="episodes per point (and per training seed)")
     f6.add_argument("--seed", type=int, default=SEED_BASE, help="first episode seed")
-    f6.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES)
-    f6.add_argument("--jobs", type=int, default=2)
-    f6.add_argument("--out", default="runs/paper/fig6")
+    f6.add_argument("--action-modes", nargs="+", default=[DEFAULT_ACTION_MODE], choices=ACTION_MODES,
+                    help="action modes of learned methods")
+    f6.add_argument("--jobs", type=int, default=2, help="worker processes (capped at the cores)")
+    f6.add_argument("--out", default="runs/paper/fig6", help="output folder")
     add_scheduler_flag(f6)
     f6.set_defaults(func=_fig6)
 
@@ -578,7 +579,7 @@ def add_commands(sub) -> None:
     pp.add_argument("--train", action="store_true", help="retrain the learned methods (Fig. 4) instead of using "
                     "the committed runs; the full version ships the new models")
     pp.add_argument("--force", nargs="+", choices=PAPER_STEPS, default=None, help="redo these steps")
-    pp.add_argument("--jobs", type=int, default=2)
+    pp.add_argument("--jobs", type=int, default=2, help="worker processes (capped at the cores)")
     pp.add_argument("--out", default=None, help="default runs/paper-all (quick: runs/paper-quick)")
     add_scheduler_flag(pp)
     pp.set_defaults(func=_paper)
@@ -588,14 +589,15 @@ def add_commands(sub) -> None:
                                      "(ScenarioConfig fields) and compare on fresh seeds; resumable.",
                          epilog="example: uav-marl experiment ablation --algos ippo mappo --jobs 2 "
                                 "--out results/ablations")
-    ab.add_argument("--algos", nargs="+", default=["ippo", "mappo"], choices=learned)
-    ab.add_argument("--variants", nargs="+", default=list(ABLATION_VARIANTS), choices=list(ABLATION_VARIANTS))
-    ab.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ab.add_argument("--algos", nargs="+", default=["ippo", "mappo"], choices=learned, help="learned methods")
+    ab.add_argument("--variants", nargs="+", default=list(ABLATION_VARIANTS), choices=list(ABLATION_VARIANTS),
+                    help="reward / observation variants")
+    ab.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
     ab.add_argument("--timesteps", type=int, default=100_000, help="environment steps per run")
-    ab.add_argument("--eval-every", type=int, default=10_000)
-    ab.add_argument("--eval-episodes", type=int, default=5)
+    ab.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
+    ab.add_argument("--eval-episodes", type=int, default=5, help="episodes per periodic evaluation")
     ab.add_argument("--params", default=None, help="JSON file {algo: {TrainParams field: value}}")
-    ab.add_argument("--jobs", type=int, default=2)
+    ab.add_argument("--jobs", type=int, default=2, help="worker processes (capped at the cores)")
     ab.add_argument("--collect-only", action="store_true", help="tables and plots from the finished runs only")
     ab.add_argument("--out", default="runs/ablations", help="the committed results: results/ablations")
     add_scheduler_flag(ab)

@@ -258,8 +258,8 @@ class RunSpec:
             least = 0 if name == "timesteps" else 1  # 0 environment steps: imitation only
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
                 raise ValueError(f"{name.replace('_', '-')} must be an integer >= {least}, got {value!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or not 0 <= self.seed < 2**32:
+            raise ValueError(f"seed must be an integer in 0..2^32 - 1 (SB3 seeds numpy with it), got {self.seed!r}")
         for mode in self.eval_modes:
             if mode not in ACTION_MODES:
                 raise ValueError(f"action mode must be one of {', '.join(ACTION_MODES)}, got {mode!r}")
@@ -521,6 +521,8 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
     else:
         if resume and checkpoints(run_dir / "checkpoints"):
             raise UsageError(f"{run_dir}: no checkpoint loads; remove {run_dir} to start the run again")
+        if resume and meta_path.exists():
+            print(f"{run_dir.name}: no checkpoint to resume from; starting from 0 environment steps", file=sys.stderr)
         if curve_path.exists():
             curve_path.unlink()
         model = build_model(spec.algo, venv, params, seed=spec.seed, device=spec.device)
@@ -534,7 +536,8 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
             "timesteps_agent": spec.timesteps * n_uavs, "rollout_env_steps": params.n_envs * params.n_steps,
             # SB3 collects whole rollouts: the run takes the budget up to the next rollout.
             "timesteps_env_run": -(-spec.timesteps // per_rollout) * per_rollout,
-            "eval_modes": list(spec.eval_modes), "config": config.to_dict(), "params": dataclasses.asdict(params),
+            "eval_modes": list(spec.eval_modes), **{name: getattr(spec, name) for name in CADENCE_DEFAULTS},
+            "config": config.to_dict(), "params": dataclasses.asdict(params),
             "command_line": command_line or shlex.join(sys.argv), "versions": _versions(),
         }
         _write_json(meta_path, meta)
@@ -610,6 +613,10 @@ def teacher_curve_row(teacher: str, config: ScenarioConfig, seeds: Sequence[int]
     return row
 
 
+#: A run's evaluation and checkpoint cadence (``run.json`` records it; a resume keeps it).
+CADENCE_DEFAULTS = {"eval_every": 10_000, "eval_episodes": 5, "checkpoint_every": 10_000}
+
+
 def _check_same_run(meta_path: Path, spec: RunSpec, params: TrainParams) -> None:
     """A resume must continue the run that was started: same algorithm, scenario, parameters."""
     try:
@@ -622,6 +629,10 @@ def _check_same_run(meta_path: Path, spec: RunSpec, params: TrainParams) -> None
     if meta.get("algo") != spec.algo or meta.get("scenario") != spec.scenario or changed:
         raise UsageError(f"{meta_path.parent} was started with other settings "
                          f"({', '.join(changed) or 'algorithm/scenario'}); resume it with the same ones")
+    for name in CADENCE_DEFAULTS:  # the learning curve keeps one spacing
+        if name in meta and meta[name] != getattr(spec, name):
+            raise UsageError(f"{meta_path.parent} was started with --{name.replace('_', '-')} {meta[name]}; "
+                             f"resume it with the same (or omit the flag), got {getattr(spec, name)}")
     saved_steps = meta.get("timesteps_env")
     if isinstance(saved_steps, int) and 0 < saved_steps < spec.timesteps:
         _extend_run(meta_path, meta, spec, params)
@@ -726,18 +737,26 @@ def _train(args) -> None:
     if args.bc_episodes is not None:
         params["bc_episodes"] = args.bc_episodes
     check_train_params(args.algo, params)
-    timesteps = args.timesteps
     run_json = Path(args.out) / run_name(args.scenario, args.algo, args.seed) / "run.json"
-    if timesteps is None:
-        default = registry.get(args.algo).timesteps
-        timesteps = 100_000 if default is None else default
-        if args.resume and run_json.exists():  # resume what was started
+    saved: dict[str, Any] = {}
+    if args.resume:  # what was started, with the flags given here laid over it (a conflict is refused)
+        if not run_json.exists():
+            raise UsageError(f"--resume: {run_json.parent} holds no run (no run.json); check --algo, --scenario, "
+                             "--seed and --out, or drop --resume to start a new run")
+        try:
             saved = json.loads(run_json.read_text())
-            timesteps, params = saved["timesteps_env"], params or {
-                k: v for k, v in saved["params"].items() if k in {f.name for f in dataclasses.fields(TrainParams)}}
-    spec = RunSpec(args.algo, args.scenario, args.seed, timesteps, args.out, params,
-                   eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                   checkpoint_every=args.checkpoint_every, keep_checkpoints=args.keep_checkpoints, device=args.device)
+            fields = {f.name for f in dataclasses.fields(TrainParams)}
+            params = {**{k: v for k, v in saved["params"].items() if k in fields}, **params}
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, AttributeError, TypeError) as exc:
+            raise UsageError(f"{run_json} cannot be read ({type(exc).__name__}: {exc}); remove the run folder "
+                             "to start again") from None
+    default = registry.get(args.algo).timesteps
+    timesteps = args.timesteps if args.timesteps is not None else saved.get(
+        "timesteps_env", 100_000 if default is None else default)
+    cadence = {name: getattr(args, name) if getattr(args, name) is not None else saved.get(name, value)
+               for name, value in CADENCE_DEFAULTS.items()}
+    spec = RunSpec(args.algo, args.scenario, args.seed, timesteps, args.out, params, **cadence,
+                   keep_checkpoints=args.keep_checkpoints, device=args.device)
     final = train(spec, resume=args.resume, threads=args.threads)
     for mode, m in final.items():
         print(f"{spec.directory} [{mode}]: episode reward per UAV {m['mean_uav_return']:.1f}, observation rate "
@@ -753,7 +772,7 @@ def add_commands(sub) -> None:
                        description="Train a learned method with parameter sharing on a scenario.",
                        epilog="example: uav-marl train --algo mappo --timesteps 100000 --seed 0 --ship")
     t.add_argument("--algo", required=True, choices=registry.names("learned"), help="learned method")
-    t.add_argument("--scenario", default="train", choices=list(SCENARIOS))
+    t.add_argument("--scenario", default="train", choices=list(SCENARIOS), help="scenario name")
     t.add_argument("--timesteps", type=int, default=None,
                    help="environment steps (each = n_uavs agent steps; 0 = imitation only, with a teacher); "
                         "default the method's (100000 for the paper's four), or the run's own on --resume; "
@@ -762,13 +781,16 @@ def add_commands(sub) -> None:
                    help="clone this heuristic's demonstrations before reinforcement learning (uav_marl.imitation)")
     t.add_argument("--bc-episodes", type=int, default=None,
                    help="demonstration episodes of the teacher (default 160)")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=int, default=0, help="first episode seed (episode k uses seed + k)")
     t.add_argument("--out", default="runs/train", help="folder of run folders")
     t.add_argument("--params", default=None, help="JSON file of TrainParams (e.g. from uav-marl tune)")
     t.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
-    t.add_argument("--eval-every", type=int, default=10_000, help="environment steps between evaluations")
-    t.add_argument("--eval-episodes", type=int, default=5)
-    t.add_argument("--checkpoint-every", type=int, default=10_000, help="environment steps")
+    t.add_argument("--eval-every", type=int, default=None,
+                   help="environment steps between evaluations (default 10000, or the run's own on --resume)")
+    t.add_argument("--eval-episodes", type=int, default=None,
+                   help="episodes per periodic evaluation (default 5, or the run's own on --resume)")
+    t.add_argument("--checkpoint-every", type=int, default=None,
+                   help="environment steps between checkpoints (default 10000, or the run's own on --resume)")
     t.add_argument("--keep-checkpoints", type=int, default=None,
                    help="keep only the newest N checkpoints (small run folders to commit; default: all)")
     t.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")

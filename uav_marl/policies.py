@@ -339,8 +339,7 @@ def load_policy(path, expect_method: str | None = None, params_class=None, devic
         raise ValueError(f"cannot read policy weights {pt}: {exc}") from None
     if hashlib.sha256(data).hexdigest() != info.get("sha256"):
         raise ValueError(f"{pt} does not match {js.name} (SHA-256 differs): damaged or replaced")
-    params = (params_class or spec.params_class())(**info["params"])
-    obs_size, channels = int(info["obs_size"]), int(info.get("obs_channels", 3))
+    params, obs_size, channels = _policy_fields(js, info, params_class or spec.params_class())
     policy = spec.policy_class()(actor_observation_space(obs_size, channels), spaces.Discrete(9), lambda _: 0.0,
                                  **policy_kwargs(params, spec.centralised, spec.recurrent, inference=True))
     weights = th.load(io.BytesIO(data), weights_only=True, map_location="cpu")
@@ -359,6 +358,30 @@ def load_policy(path, expect_method: str | None = None, params_class=None, devic
     policy.set_training_mode(False)
     return PolicyPredictor(policy, info.get("name", method), spec.recurrent, obs_size, info, device=device,
                            channels=channels)
+
+
+def _policy_fields(js, info: dict, params_class) -> tuple[Any, int, int]:
+    """``(params, obs_size, obs_channels)`` of a policy JSON, each checked: ``ValueError`` naming the
+    file, the field and what is allowed."""
+    from uav_marl.registry import build_dataclass
+
+    for name in ("params", "obs_size"):
+        if name not in info:
+            raise ValueError(f"{js}: field {name!r} is missing (a uav-marl policy file has params, obs_size, "
+                             "obs_channels, sha256)")
+    if not isinstance(info["params"], dict):
+        raise ValueError(f"{js}: field 'params' must be an object of training parameters, got {info['params']!r}")
+    try:
+        params = build_dataclass(params_class, info["params"], owner=f"{js} params")
+    except (TypeError, ValueError) as exc:
+        raise ValueError(str(exc)) from None
+    obs_size, channels = info["obs_size"], info.get("obs_channels", 3)
+    if isinstance(obs_size, bool) or not isinstance(obs_size, int) or obs_size < 1 or obs_size % 2 == 0:
+        raise ValueError(f"{js}: field 'obs_size' must be an odd integer >= 1, got {obs_size!r}")
+    if isinstance(channels, bool) or not isinstance(channels, int) or channels not in (3, 5):
+        raise ValueError(f"{js}: field 'obs_channels' must be 3 (the paper's windows) or 5 (with obs_summary), "
+                         f"got {channels!r}")
+    return params, obs_size, channels
 
 
 def load_sb3_policy(path, method: str, device: str = "cpu") -> PolicyPredictor:

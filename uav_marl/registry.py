@@ -55,7 +55,8 @@ class MethodSpec:
         name: the name users type (``--method``), CSV rows carry and the registry is keyed by.
         kind: ``"heuristic"`` (a controller deciding from ``TeamKnowledge``) or ``"learned"``.
         params: entry point of the parameter dataclass (controller params, or ``TrainParams``).
-        sampler: entry point of ``sample(trial) -> dict`` for ``uav-marl tune``.
+        sampler: entry point of ``sample(trial) -> dict`` for ``uav-marl tune`` (``None``: the
+            method cannot be tuned; ``tune`` says so).
         predictor: heuristics: entry point of the controller class (``cls(params)``); learned
             methods: ``None`` (the predictor is the trained policy, ``uav_marl.policies``).
         algorithm: learned: entry point of the SB3 algorithm class (PPO, RecurrentPPO).
@@ -79,7 +80,7 @@ class MethodSpec:
     name: str
     kind: str
     params: str | type
-    sampler: str | Callable
+    sampler: str | Callable | None = None
     predictor: str | type | None = None
     algorithm: str | type | None = None
     policy: str | type | None = None
@@ -119,6 +120,9 @@ class MethodSpec:
         return resolve(self.params)
 
     def sample(self, trial) -> dict[str, Any]:
+        if self.sampler is None:
+            raise ValueError(f"method {self.name!r} has no Optuna sampler; register it with "
+                             "sampler='package.module:function' to tune it")
         return resolve(self.sampler)(trial)
 
     def algorithm_class(self) -> type:
@@ -303,16 +307,57 @@ for _teacher, _suffix in (("acmommt", ""), ("aco", "-aco")):
                          f"{_teacher} (beyond the paper)")
 
 
-def load_plugins(names: str | None = None) -> None:
-    """Import the modules in ``names`` (default: ``$UAV_MARL_PLUGINS``); they call ``register``."""
-    import os
+class PluginError(ImportError):
+    """A module named in ``UAV_MARL_PLUGINS`` could not be loaded."""
 
+
+#: What went wrong loading ``$UAV_MARL_PLUGINS`` when this module was imported (one line each); the
+#: command line refuses to run with any (``--help`` and ``--version`` still answer, with a warning).
+PLUGIN_ERRORS: list[str] = []
+
+
+def _plugin_failure(module: str, exc: BaseException) -> str:
+    if isinstance(exc, ModuleNotFoundError) and exc.name is not None and module.startswith(exc.name):
+        return (f"UAV_MARL_PLUGINS names {module!r}, which is not found (looked in the current folder "
+                "and on sys.path; set PYTHONPATH for a module elsewhere)")
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return f"UAV_MARL_PLUGINS module {module!r} failed to load: {type(exc).__name__}: {text}"
+
+
+def load_plugins(names: str | None = None, strict: bool = True) -> list[str]:
+    """Import the modules in ``names`` (default: ``$UAV_MARL_PLUGINS``, comma-separated); they call
+    ``register``. The current folder is searched after ``sys.path`` (a console script's path does
+    not hold it, ``python -m`` does), so ``UAV_MARL_PLUGINS=my_methods uav-marl ...`` finds
+    ``./my_methods.py``. A module that cannot be found, raises while importing or registers a name
+    that is taken raises ``PluginError`` naming it (``strict=False``: returns the messages instead).
+    """
+    import os
+    import sys
+
+    errors = []
     for module in filter(None, (m.strip() for m in (names if names is not None else
                                                       os.environ.get("UAV_MARL_PLUGINS", "")).split(","))):
+        cwd = os.getcwd()
+        added = cwd not in sys.path
+        if added:
+            sys.path.append(cwd)
         try:
             importlib.import_module(module)
-        except ImportError as exc:
-            raise ImportError(f"UAV_MARL_PLUGINS names {module!r}, which cannot be imported: {exc}") from exc
+        except Exception as exc:  # not found, the plugin's own error, a name already registered
+            if strict:
+                raise PluginError(_plugin_failure(module, exc)) from exc
+            errors.append(_plugin_failure(module, exc))
+        finally:
+            if added and cwd in sys.path:
+                sys.path.remove(cwd)
+    return errors
 
 
-load_plugins()
+PLUGIN_ERRORS.extend(load_plugins(strict=False))
+if PLUGIN_ERRORS:
+    import warnings
+
+    from uav_marl.errors import PluginWarning
+
+    for _message in PLUGIN_ERRORS:
+        warnings.warn(_message, PluginWarning, stacklevel=2)

@@ -34,7 +34,7 @@ import numpy as np
 
 from uav_marl.config import ScenarioConfig
 from uav_marl.env import UavSearchTrackEnv
-from uav_marl.world import pairwise_distance
+from uav_marl.world import check_team_actions, pairwise_distance
 
 ACTION_MODES = ("argmax", "sample", "spread")
 #: The mode recorded for heuristics: they decide by their own rule.
@@ -223,10 +223,8 @@ def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], metho
             for k, p in enumerate(team):
                 a, states[k] = p.predict(world.knowledge(k, obs[k]), state=states[k],
                                          episode_start=episode_start[k * n:(k + 1) * n], deterministic=True)
-                actions[k] = np.asarray(a, dtype=np.int64)
+                actions[k] = check_team_actions(a, n, f"{method}'s predict() output")
         episode_start[:] = False
-        if actions.min() < 0 or actions.max() >= 9:
-            raise ValueError(f"{method} returned actions outside 0..8: {actions.tolist()}")
         if on_batch_step is not None:
             on_batch_step(world, obs, actions)
         world.step(actions)
@@ -261,8 +259,9 @@ def _env_episode(predictor, env: UavSearchTrackEnv, seed: int, method: str, mode
         else:
             actions, state = predictor.predict(env.knowledge(), state=state, episode_start=episode_start,
                                                deterministic=True)
+            actions = check_team_actions(actions, n, f"{method}'s predict() output")
         episode_start[:] = False
-        rewards = env.step_team(np.asarray(actions, dtype=np.int64))
+        rewards = env.step_team(actions)
         stats.update(env.world.uav_positions, env.world.target_cells, rewards)
         if on_step is not None:
             on_step(k, env)

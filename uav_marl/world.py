@@ -114,6 +114,24 @@ def pairwise_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt((diff**2).sum(axis=-1))
 
 
+def check_team_actions(actions, n_uavs: int, who: str = "actions") -> np.ndarray:
+    """``actions`` as an int64 array ``(n_uavs,)``: one whole number in 0..8 per UAV, or a
+    ``ValueError`` naming ``who`` and what it gave (never truncated, never an index error)."""
+    try:
+        arr = np.asarray(actions)
+    except Exception:  # ragged lists and the like
+        raise ValueError(f"{who} must be {n_uavs} integers in 0..{N_ACTIONS - 1}, got {actions!r}") from None
+    if arr.shape != (n_uavs,) or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise ValueError(f"{who} must be {n_uavs} integers in 0..{N_ACTIONS - 1} (one per UAV), got "
+                         f"{arr.dtype} of shape {arr.shape}: {str(actions)[:80]}")
+    if np.issubdtype(arr.dtype, np.floating):
+        if not np.isfinite(arr).all() or (arr != np.round(arr)).any():
+            raise ValueError(f"{who} must be whole numbers in 0..{N_ACTIONS - 1}, got {arr.tolist()}")
+    if arr.size and (arr.min() < 0 or arr.max() >= N_ACTIONS):
+        raise ValueError(f"{who} must be in 0..{N_ACTIONS - 1}, got {arr.tolist()}")
+    return arr.astype(np.int64)
+
+
 def action_masks(positions: np.ndarray, width: int, height: int) -> np.ndarray:
     """int8 ``(n, 9)``: 1 where the move keeps the UAV on the grid (stay is always 1)."""
     new = positions[:, None, :] + MOVES[None]
