@@ -52,6 +52,13 @@ def test_fig5_fig6_and_the_generated_report(tmp_path, monkeypatch):
         assert heading in text
     assert "| acmommt | " in text and "A-CMOMMT and ACO far above Random" in text
     assert "nan" not in text.lower()
+    import re
+
+    for link in re.findall(r"\]\(([^)]+)\)", text):  # no link to a README this folder does not have
+        assert (results / link).exists(), link
+    (results / "benchmark" / "README.md").write_text("hand-written details\n")
+    assert main(["experiment", "report", "--results", str(results)]) == 0
+    assert "[benchmark/README.md](benchmark/README.md)" in (results / "README.md").read_text()
 
 
 def test_ablation_trains_each_variant_and_compares_on_fresh_seeds(tmp_path, monkeypatch):

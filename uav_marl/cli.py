@@ -59,8 +59,8 @@ def _add_render(sub) -> None:
 def _render(args) -> None:
     from tqdm import tqdm
 
-    from uav_marl.evaluation import EpisodeTask, cached_predictor
-    from uav_marl.render import save_gif
+    from uav_marl.evaluation import EpisodeTask, cached_predictor, default_models
+    from uav_marl.render import gif_frame, save_gif
     from uav_marl.rollout import run_episodes
 
     config = _scenario(args.scenario, args.uavs)
@@ -86,8 +86,14 @@ def _render(args) -> None:
     frames = []
     bar = tqdm(total=steps + 1, desc=f"render {args.policy}", unit="frame")
 
+    model = Path(args.model).name if args.model else (
+        f"{default_models(args.policy)[0].name} (shipped)" if registry_learned(args.policy) else None)
+    caption = "   ".join(filter(None, (args.policy, model and f"model {model}", f"seed {args.seed}",
+                                     task.mode if task.mode != "native" else None)))
+
     def grab(_, env):
-        frames.append(env.render())
+        env.render_caption = caption
+        frames.append(gif_frame(env.render()))  # palette frames: a third of the memory of RGB ones
         bar.update()
 
     (result,) = run_episodes(predictor, config, [args.seed], method=args.policy, action_mode=task.mode,
@@ -96,6 +102,12 @@ def _render(args) -> None:
     path = save_gif(frames, args.out, fps=args.fps)
     print(f"wrote {path} ({len(frames)} frames): observation rate {result['observation_rate']:.4f}, "
           f"exploration rate {result['exploration_rate']:.4f}, return per UAV {result['mean_uav_return']:.4f}")
+
+
+def registry_learned(method: str) -> bool:
+    from uav_marl import registry
+
+    return registry.get(method).learned
 
 
 def _scenario(name: str, n_uavs: int | None):

@@ -48,6 +48,8 @@ class UavSearchTrackEnv(ParallelEnv):
         if render_agent is not None and render_agent not in self.agent_name_mapping:
             raise ValueError(f"render_agent must be one of {self.possible_agents} or None")
         self.render_agent = render_agent
+        #: A line above every rendered frame's step and metrics (e.g. the method, model and seed).
+        self.render_caption: str | None = None
         obs_space = spaces.Box(0.0, 1.0, (observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}

@@ -671,6 +671,11 @@ def plot_fig7(summary, path: str | Path, scales: Sequence[str] = PAPER_SCALES) -
     scales = [s for s in scales if s in set(summary["scenario"])]
     fig, axes = plt.subplots(2, max(len(scales), 1), figsize=(4.2 * max(len(scales), 1) + 2.2, 6.6), squeeze=False)
     handles: dict[str, Any] = {}
+    # One colour per line across the panels (tab20 beyond ten); heuristics solid squares, learned dashed circles.
+    labels = list(dict.fromkeys(method_label(m, p, a) for m, p, a in
+                                zip(summary["method"], summary["params"], summary["action_mode"])))
+    cmap = plt.get_cmap("tab10" if len(labels) <= 10 else "tab20")
+    colors = {label: cmap(k % cmap.N) for k, label in enumerate(labels)}
     for col, scale in enumerate(scales):
         sub = summary[summary["scenario"] == scale]
         for row, metric in enumerate(("observation_rate", "exploration_rate")):
@@ -678,7 +683,9 @@ def plot_fig7(summary, path: str | Path, scales: Sequence[str] = PAPER_SCALES) -
             for (method, params, mode), g in sub.groupby(["method", "params", "action_mode"], sort=False):
                 g = g.sort_values("n_uavs")
                 label = method_label(method, params, mode)
-                (line,) = ax.plot(g["n_uavs"], g[f"{metric}_mean"], marker="o", label=label)
+                learned = method in registry.REGISTRY and registry.get(method).learned
+                (line,) = ax.plot(g["n_uavs"], g[f"{metric}_mean"], marker="o" if learned else "s",
+                                  linestyle="--" if learned else "-", label=label, color=colors[label])
                 ax.fill_between(g["n_uavs"], g[f"{metric}_ci_low"], g[f"{metric}_ci_high"], alpha=0.15,
                                 color=line.get_color())
                 handles.setdefault(label, line)
@@ -688,7 +695,8 @@ def plot_fig7(summary, path: str | Path, scales: Sequence[str] = PAPER_SCALES) -
             ax.set_xlabel("number of UAVs")
             ax.set_ylabel("average observation rate" if row == 0 else "average exploration rate")
             ax.grid(alpha=0.3)
-    fig.legend(list(handles.values()), list(handles), loc="center right", fontsize=8, frameon=False)
+    fig.legend(list(handles.values()), list(handles), loc="center right", fontsize=8, frameon=False,
+               handlelength=3, title="solid: heuristics\ndashed: learned", title_fontsize=8)
     fig.suptitle("Fig. 7: mean over episodes (and training seeds), bands = 95% bootstrap intervals", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1 - 2.0 / fig.get_figwidth(), 0.96))
     return save_figure(fig, path, dpi=110)

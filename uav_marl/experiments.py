@@ -314,10 +314,15 @@ def plot_fig6(summary, path: Path) -> Path:
         ax.set_ylabel(ylabel)
         ax.set_xticks(sorted(set(summary.sensing_radius)))
         ax.grid(alpha=0.3)
-    fig.legend(list(handles.values()), list(handles), loc="center right", fontsize=8, frameon=False)
+    # Below the panels, in columns, with long handles so that solid (Com) and dashed (NoCom) differ.
+    ncol = min(len(handles), 4)
+    rows = -(-len(handles) // ncol)
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=ncol, fontsize=8, frameon=False,
+               handlelength=3.5)
+    fig.set_size_inches(15, 4.4 + 0.22 * rows)
     fig.suptitle("Fig. 6: training scenario (20x20, 5 UAVs, 7 targets); solid = Com (R_c = 6), dashed = NoCom "
                  "(R_c = 0); bands = 95% bootstrap intervals", fontsize=10)
-    fig.tight_layout(rect=(0, 0, 0.87, 0.94))
+    fig.tight_layout(rect=(0, (0.22 * rows + 0.15) / fig.get_figheight(), 1, 0.94))
     return save_figure(fig, path)
 
 

@@ -94,9 +94,10 @@ class Renderer:
                 self._artists.append(circle)
         m = env.metrics()
         view = env.render_agent or "team view"
+        caption = f"{env.render_caption}\n" if getattr(env, "render_caption", None) else ""
         self._artists.append(
             self.figure.suptitle(
-                f"step {world.t}/{env.config.max_steps}   observation rate {m['observation_rate']:.3f}"
+                f"{caption}step {world.t}/{env.config.max_steps}   observation rate {m['observation_rate']:.3f}"
                 f"   exploration rate {m['exploration_rate']:.3f}   [{view}]",
                 fontsize=9,
             )
@@ -126,15 +127,23 @@ class Renderer:
             self._window = None
 
 
-def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 5) -> Path:
-    """Write frames (uint8 ``(H, W, 3)``) as an animated GIF, atomically."""
+def gif_frame(frame: np.ndarray):
+    """One RGB frame as a 256-colour palette image (what a GIF stores): a third of the RGB array's
+    memory, so an episode's frames can be held until they are written."""
+    from PIL import Image
+
+    return Image.fromarray(frame).quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+
+
+def save_gif(frames: Sequence, path: str | Path, fps: int = 5) -> Path:
+    """Write frames (uint8 ``(H, W, 3)`` arrays or ``gif_frame`` images) as an animated GIF, atomically."""
     from PIL import Image
 
     path = Path(path)
     if not frames:
         raise ValueError("no frames to write")
     path.parent.mkdir(parents=True, exist_ok=True)
-    images = [Image.fromarray(f) for f in frames]
+    images = [f if isinstance(f, Image.Image) else Image.fromarray(f) for f in frames]
     tmp = path.with_name(path.name + ".tmp")
     images[0].save(
         tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0

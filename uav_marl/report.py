@@ -149,7 +149,7 @@ def fig4_section(root: Path) -> list[str]:
             d = 0 if metric == "mean_uav_return" else 3
             lines.append(f"| {algo} | {METRIC_NAMES[metric]} | {value} | {_fmt(per_seed.mean(), d)} "
                          f"[{_fmt(lo, d)}, {_fmt(hi, d)}] | {_verdict(value, lo, hi)} | " + " | ".join(cells) + " |")
-    lines += ["", "Details, curves and the lockstep measurements: [convergence/README.md](convergence/README.md).", ""]
+    lines += ["", *_details(root, "convergence/README.md", "Details, curves and the lockstep measurements")]
     return lines
 
 
@@ -174,7 +174,7 @@ def fig6_section(root: Path) -> list[str]:
             rises.append("yes" if len(com) > 1 and (np.diff(com) > 0).all() else "no")
             above.append(f"{int((com > nocom).sum())}/{len(com)}" if len(com) == len(nocom) else "-")
         lines.append(f"| {_label(method, mode)} | {' / '.join(rises)} | {' / '.join(above)} |")
-    lines += ["", "![Fig. 6](paper/fig6/fig6.png)", "", "Details: [paper/README.md](paper/README.md).", ""]
+    lines += ["", "![Fig. 6](paper/fig6/fig6.png)", "", *_details(root, "paper/README.md")]
     return lines
 
 
@@ -242,7 +242,7 @@ def fig7_section(root: Path) -> list[str]:
                          f"({_verdict(p, lo, hi)})")
         mode = "native" if rows.empty else rows.action_mode.iloc[0]
         lines.append(f"| {_label(method, mode)} | " + " | ".join(cells) + " |")
-    lines += ["", "![Fig. 7](benchmark/fig7.png)", "", "Details: [benchmark/README.md](benchmark/README.md).", ""]
+    lines += ["", "![Fig. 7](benchmark/fig7.png)", "", *_details(root, "benchmark/README.md")]
     return lines
 
 
@@ -251,6 +251,12 @@ def _is_variant(method: str) -> bool:
         return registry.get(method).variant_of is not None
     except ValueError:  # a plugin's method that is not loaded now
         return False
+
+
+def _details(root: Path, readme: str, text: str = "Details") -> list[str]:
+    """A link to a hand-written README beside the tables, where ``root`` has one (a fresh
+    ``experiment paper`` output folder has none: no dead link)."""
+    return [f"{text}: [{readme}]({readme}).", ""] if (root / readme).exists() else []
 
 
 def fig5_section(root: Path) -> list[str]:
