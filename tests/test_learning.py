@@ -390,3 +390,32 @@ def test_resume_keeps_the_runs_cadence_and_settings_and_says_when_it_starts_over
               resume=True, progress=False)
     train(spec, resume=True, progress=False)
     assert "no checkpoint to resume from; starting from 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("layout", [{}, {"channels_last": True}], ids=["channels_first", "channels_last"])
+def test_window_cnn_serves_sb3s_cnn_policy_on_a_plain_supersuit_vec_env(layout):
+    import supersuit as ss
+    from stable_baselines3 import PPO
+
+    import uav_marl
+    from uav_marl.policies import WindowCNN
+
+    env = uav_marl.parallel_env(width=9, height=7, n_uavs=3, n_targets=3, max_steps=12, **layout)
+    venv = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), 2, num_cpus=0, base_class="stable_baselines3")
+    model = PPO("CnnPolicy", venv, n_steps=8, batch_size=24, n_epochs=1,  # no seed=: a SuperSuit trap
+                policy_kwargs={"features_extractor_class": WindowCNN,
+                               "features_extractor_kwargs": {"features_dim": 16, "channels": 4}})
+    model.learn(48)
+    assert model.policy.features_extractor.cnn[0].in_channels == 3
+    actions, _ = model.predict(venv.reset(), deterministic=True)
+    assert actions.shape == (6,)
+    venv.close()
+
+
+def test_tensorboard_logs_through_sb3(tmp_path):
+    spec = RunSpec("ippo", "train", seed=0, timesteps=16, out=str(tmp_path / "runs"), params=dict(TINY), eval_every=16,
+                   eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=8),
+                   tensorboard=str(tmp_path / "tb"))
+    train(spec, progress=False)
+    events = list((tmp_path / "tb").rglob("events.out.tfevents.*"))
+    assert events and events[0].parent.name.startswith("train__ippo__0")

@@ -51,3 +51,61 @@ def test_aec_form_exposes_state():
     aec.reset(seed=0)
     assert aec.state().shape == (3, 13, 8)
     assert aec.unwrapped.agent_state("uav_0").shape == (4, 13, 8)
+
+
+LAYOUTS = [dict(channels_last=True), dict(mask_in_observation=True), dict(channels_last=True, mask_in_observation=True)]
+LAYOUT_IDS = ["channels_last", "mask_in_observation", "both"]
+
+
+@pytest.mark.parametrize("layout", LAYOUTS, ids=LAYOUT_IDS)
+def test_pettingzoo_suites_on_the_other_layouts(layout):
+    import functools
+
+    from pettingzoo.test import max_cycles_test, seed_test
+
+    from uav_marl import uav_search_track_v0 as versioned
+
+    grid = dict(width=13, height=8, n_uavs=3, n_targets=4, max_steps=40, **layout)
+    parallel_api_test(versioned.parallel_env(**grid), num_cycles=60)
+    api_test(versioned.env(**grid), num_cycles=60)
+    parallel_seed_test(functools.partial(versioned.parallel_env, **grid), num_cycles=30)
+    seed_test(functools.partial(versioned.env, **grid), num_cycles=30)
+    assert versioned.raw_env(**grid).unwrapped.metadata["is_parallelizable"]
+    max_cycles_test(type("mod", (), {"parallel_env": staticmethod(versioned.parallel_env),
+                                     "env": staticmethod(versioned.env)}))
+
+
+@pytest.mark.parametrize("layout", LAYOUTS, ids=LAYOUT_IDS)
+def test_layouts_hold_the_same_numbers(layout):
+    base = uav_marl.parallel_env(width=13, height=8, n_uavs=3)
+    other = uav_marl.parallel_env("train", width=13, height=8, n_uavs=3, **layout)
+    obs_a, info_a = base.reset(seed=5)
+    obs_b, info_b = other.reset(seed=5)
+    for _ in range(3):
+        for agent in base.agents:
+            b = obs_b[agent]["observation"] if layout.get("mask_in_observation") else obs_b[agent]
+            np.testing.assert_array_equal(np.moveaxis(b, -1, 0) if layout.get("channels_last") else b, obs_a[agent])
+            assert other.observation_space(agent).contains(obs_b[agent])
+            if layout.get("mask_in_observation"):
+                np.testing.assert_array_equal(obs_b[agent]["action_mask"], info_a[agent]["action_mask"])
+                np.testing.assert_array_equal(info_b[agent]["action_mask"], info_a[agent]["action_mask"])
+        state = other.state()
+        np.testing.assert_array_equal(np.moveaxis(state, -1, 0) if layout.get("channels_last") else state, base.state())
+        assert other.state_space.contains(state) and other.agent_state_space.contains(other.agent_state("uav_1"))
+        actions = {a: int(info_a[a]["action_mask"].nonzero()[0][-1]) for a in base.agents}
+        obs_a, _, _, _, info_a = base.step(actions)
+        obs_b, _, _, _, info_b = other.step(actions)
+
+
+def test_frame_stack_stacks_along_channels_when_channels_last():
+    import supersuit as ss
+
+    stacked = ss.frame_stack_v2(uav_marl.parallel_env(width=13, height=8, n_uavs=3, channels_last=True), 4)
+    assert stacked.observation_space("uav_0").shape == (7, 7, 12)
+    obs, _ = stacked.reset(seed=0)
+    assert obs["uav_0"].shape == (7, 7, 12)
+
+
+def test_layout_flags_must_be_booleans():
+    with pytest.raises(TypeError, match="channels_last must be True or False"):
+        uav_marl.parallel_env(channels_last="yes")

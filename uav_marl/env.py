@@ -27,17 +27,29 @@ class UavSearchTrackEnv(ParallelEnv):
     ``[channel, x, y]`` with itself at the centre; acts with ``Discrete(9)`` (0 = stay, then N, NE,
     E, SE, S, SW, W, NW with N = +y). ``infos[agent]["action_mask"]`` marks the on-grid moves.
     Episodes never terminate; all agents are truncated after ``max_steps``.
+
+    Layouts for other libraries (defaults: the paper's, unchanged): ``channels_last=True`` gives
+    windows ``(obs_size, obs_size, C)`` and states ``(W, H, C)`` (Gymnasium's image convention);
+    ``mask_in_observation=True`` gives ``{"observation": window, "action_mask": int8 (9,)}``
+    observations, PettingZoo's key names (the mask stays in ``infos`` too).
     """
 
-    metadata = {"name": "uav_search_track_v0", "render_modes": list(RENDER_MODES), "render_fps": 5}
+    metadata = {"name": "uav_search_track_v0", "render_modes": list(RENDER_MODES), "render_fps": 5,
+                "is_parallelizable": True}
 
     def __init__(
         self,
         config: ScenarioConfig | str | None = None,
         render_mode: str | None = None,
         render_agent: str | None = None,
+        channels_last: bool = False,
+        mask_in_observation: bool = False,
         **overrides: Any,
     ):
+        for name, value in (("channels_last", channels_last), ("mask_in_observation", mask_in_observation)):
+            if not isinstance(value, (bool, np.bool_)):
+                raise TypeError(f"{name} must be True or False, got {value!r}")
+        self.channels_last, self.mask_in_observation = bool(channels_last), bool(mask_in_observation)
         self.config = make_config(config, **overrides)
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES} or None, got {render_mode!r}")
@@ -50,11 +62,15 @@ class UavSearchTrackEnv(ParallelEnv):
         self.render_agent = render_agent
         #: A line above every rendered frame's step and metrics (e.g. the method, model and seed).
         self.render_caption: str | None = None
-        obs_space = spaces.Box(0.0, 1.0, (observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
+        obs_space = spaces.Box(0.0, 1.0, self._layout((observation_channels(c), c.obs_size, c.obs_size)),
+                               dtype=np.float32)
+        if self.mask_in_observation:
+            obs_space = spaces.Dict({"observation": obs_space,
+                                     "action_mask": spaces.Box(0, 1, (N_ACTIONS,), dtype=np.int8)})
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
-        self.state_space = spaces.Box(0.0, 1.0, (3, c.width, c.height), dtype=np.float32)
-        self.agent_state_space = spaces.Box(0.0, 1.0, (4, c.width, c.height), dtype=np.float32)
+        self.state_space = spaces.Box(0.0, 1.0, self._layout((3, c.width, c.height)), dtype=np.float32)
+        self.agent_state_space = spaces.Box(0.0, 1.0, self._layout((4, c.width, c.height)), dtype=np.float32)
         self.world = World(c)
         self._seed_rng: np.random.Generator | None = None
         self.agents: list[str] = []
@@ -131,8 +147,19 @@ class UavSearchTrackEnv(ParallelEnv):
             self.render()
         return self.world.rewards.copy()
 
-    def _observations(self) -> dict[str, np.ndarray]:
-        obs = self.world.observations()
+    def _layout(self, shape: tuple[int, int, int]) -> tuple[int, int, int]:
+        return (shape[1], shape[2], shape[0]) if self.channels_last else shape
+
+    def _to_layout(self, array: np.ndarray) -> np.ndarray:
+        """Channels-first ``(..., C, A, B)`` arrays of the world in this env's layout."""
+        return np.ascontiguousarray(np.moveaxis(array, -3, -1)) if self.channels_last else array
+
+    def _observations(self) -> dict[str, Any]:
+        obs = self._to_layout(self.world.observations())
+        if self.mask_in_observation:
+            masks = self.world.masks
+            return {a: {"observation": obs[i], "action_mask": masks[i].copy()}
+                    for i, a in enumerate(self.possible_agents)}
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}
 
     def _infos(self) -> dict[str, dict]:
@@ -146,19 +173,19 @@ class UavSearchTrackEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         """Global state ``(3, W, H)``: true targets, ``F / max(t, 1)``, all UAV cells."""
         self._require_reset("state")
-        return self.world.global_state()
+        return self._to_layout(self.world.global_state())
 
     def agent_state(self, agent: str) -> np.ndarray:
         """Agent-specific global state ``(4, W, H)``: ``state()`` plus a one-hot of the own cell."""
-        state = np.zeros(self.agent_state_space.shape, dtype=np.float32)
+        state = np.zeros((4, self.config.width, self.config.height), dtype=np.float32)
         state[:3] = self.world.global_state()
         x, y = self.world.uav_positions[self.agent_name_mapping[agent]]
         state[3, x, y] = 1.0
-        return state
+        return self._to_layout(state)
 
     def agent_states(self) -> np.ndarray:
-        """All agents' states at once, ``(n_uavs, 4, W, H)``."""
-        return self.world.agent_states()
+        """All agents' states at once, ``(n_uavs, 4, W, H)`` (``(n_uavs, W, H, 4)`` channels last)."""
+        return self._to_layout(self.world.agent_states())
 
     # ------------------------------------------------------------------ ground truth (read-only)
     @property
@@ -223,10 +250,18 @@ class UavSearchTrackEnv(ParallelEnv):
 
 def parallel_env(config: ScenarioConfig | str | None = None, render_mode: str | None = None, **overrides):
     """The PettingZoo ``ParallelEnv``; ``config`` a ``ScenarioConfig`` or a ``SCENARIOS`` name,
-    ``overrides`` any ``ScenarioConfig`` field (or ``render_agent``)."""
+    ``overrides`` any ``ScenarioConfig`` field, or ``render_agent``, ``channels_last``,
+    ``mask_in_observation`` (``UavSearchTrackEnv``)."""
     return UavSearchTrackEnv(config, render_mode=render_mode, **overrides)
 
 
+def raw_env(config: ScenarioConfig | str | None = None, render_mode: str | None = None, **overrides):
+    """The AEC form without PettingZoo's order-enforcing wrapper (PettingZoo's ``raw_env``)."""
+    from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+
+    return parallel_to_aec_wrapper(parallel_env(config, render_mode=render_mode, **overrides))
+
+
 def env(config: ScenarioConfig | str | None = None, render_mode: str | None = None, **overrides):
-    """The AEC form of ``parallel_env`` (PettingZoo's ``parallel_to_aec``)."""
+    """The AEC form of ``parallel_env`` (PettingZoo's ``parallel_to_aec``, order enforced)."""
     return parallel_to_aec(parallel_env(config, render_mode=render_mode, **overrides))

@@ -166,7 +166,7 @@ def check_train_params(algo: str, params: dict[str, Any] | None) -> TrainParams:
 
 
 def build_model(algo: str, venv, params: TrainParams, seed: int | None = None, verbose: int = 0,
-                device: str = "cpu"):
+                device: str = "cpu", tensorboard_log: str | None = None):
     """The SB3 algorithm object for the learned method ``algo`` on ``venv``."""
     from uav_marl.policies import policy_kwargs
 
@@ -177,7 +177,7 @@ def build_model(algo: str, venv, params: TrainParams, seed: int | None = None, v
         learning_rate=p.learning_rate, n_steps=p.n_steps, batch_size=p.batch_size, n_epochs=p.n_epochs,
         gamma=p.gamma, gae_lambda=p.gae_lambda, clip_range=p.clip_range, clip_range_vf=p.clip_range_vf,
         ent_coef=p.ent_coef, vf_coef=p.vf_coef, max_grad_norm=p.max_grad_norm, seed=seed, verbose=verbose,
-        device=device,
+        device=device, tensorboard_log=tensorboard_log,
     )
 
 
@@ -243,6 +243,7 @@ class RunSpec:
     overrides: dict[str, Any] = dataclasses.field(default_factory=dict)  # ScenarioConfig fields
     eval_modes: tuple[str, ...] = ACTION_MODES
     device: str = "cpu"
+    tensorboard: str | None = None  # a folder for SB3's TensorBoard logs (``tensorboard_log``)
 
     def __post_init__(self) -> None:
         registry.get(self.algo)
@@ -491,6 +492,11 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
 
     if threads is not None:
         limit_threads(threads)
+    if spec.tensorboard is not None:
+        try:
+            import tensorboard  # noqa: F401  (SB3 writes through torch's SummaryWriter, which needs it)
+        except ImportError:
+            raise UsageError("--tensorboard needs the tensorboard package: pip install -e '.[tensorboard]'") from None
     params = check_train_params(spec.algo, spec.params)
     if spec.timesteps == 0 and params.teacher is None:
         raise UsageError(f"{spec.algo}: 0 environment steps means imitation only, which needs a teacher "
@@ -525,7 +531,8 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
             print(f"{run_dir.name}: no checkpoint to resume from; starting from 0 environment steps", file=sys.stderr)
         if curve_path.exists():
             curve_path.unlink()
-        model = build_model(spec.algo, venv, params, seed=spec.seed, device=spec.device)
+        model = build_model(spec.algo, venv, params, seed=spec.seed, device=spec.device,
+                            tensorboard_log=spec.tensorboard)
         if params.teacher is not None:  # imitation first; the clone is checkpoint 0
             _write_json(run_dir / "imitation.json", warm_start(model, spec, config, params, progress))
             save_checkpoint(model, run_dir / "checkpoints", 0, keep=spec.keep_checkpoints)
@@ -569,8 +576,9 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
                 teacher_curve_row(params.teacher, config, evaluation.eval_seeds, curve_path)
             evaluation.evaluate(0)
         if remaining:
+            model.tensorboard_log = spec.tensorboard  # a resumed model logs where this run says
             model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=start_steps == 0,
-                        progress_bar=False)
+                        progress_bar=False, tb_log_name=run_dir.name)
     finally:
         bar.close()
     if remaining and model.num_timesteps // n_uavs >= target:  # where a longer budget would resume
@@ -756,7 +764,7 @@ def _train(args) -> None:
     cadence = {name: getattr(args, name) if getattr(args, name) is not None else saved.get(name, value)
                for name, value in CADENCE_DEFAULTS.items()}
     spec = RunSpec(args.algo, args.scenario, args.seed, timesteps, args.out, params, **cadence,
-                   keep_checkpoints=args.keep_checkpoints, device=args.device)
+                   keep_checkpoints=args.keep_checkpoints, device=args.device, tensorboard=args.tensorboard)
     final = train(spec, resume=args.resume, threads=args.threads)
     for mode, m in final.items():
         print(f"{spec.directory} [{mode}]: episode reward per UAV {m['mean_uav_return']:.1f}, observation rate "
@@ -791,6 +799,8 @@ def add_commands(sub) -> None:
                    help="episodes per periodic evaluation (default 5, or the run's own on --resume)")
     t.add_argument("--checkpoint-every", type=int, default=None,
                    help="environment steps between checkpoints (default 10000, or the run's own on --resume)")
+    t.add_argument("--tensorboard", default=None, metavar="DIR",
+                   help="write SB3's TensorBoard logs (losses, imitation/*) under DIR (needs the tensorboard extra)")
     t.add_argument("--keep-checkpoints", type=int, default=None,
                    help="keep only the newest N checkpoints (small run folders to commit; default: all)")
     t.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")

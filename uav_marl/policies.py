@@ -30,18 +30,63 @@ from torch import nn
 MASKED_LOGIT = -1e8
 
 
-class WindowCNN(BaseFeaturesExtractor):
-    """Reads ``obs["obs"]`` (3, L_o, L_o): two 3x3 convolutions, then ``fc_layers`` fully
-    connected layers of ``features_dim`` units (the action mask is the policy's to read).
+IMAGE_CHANNELS = (3, 4, 5)  # windows (3, or 5 with obs_summary) and agent states (4)
+
+
+def image_input(observation_space, keys: tuple[str, ...], channels_last: bool | None = None):
+    """Where an extractor finds its image and how it is laid out: ``(key, (C, W, H), channels_last)``.
+
+    ``observation_space`` is a ``Dict`` (the first of ``keys`` it holds is read: this suite's
+    ``obs`` / ``state``, PettingZoo's ``observation``) or a plain ``Box`` (read as it is, e.g. a
+    SuperSuit vec env of ``parallel_env``). ``channels_last=None`` infers the layout from where a
+    channel count (3, 4, 5) stands; ``(L, L, C)`` is ``parallel_env(channels_last=True)``'s.
+    """
+    key = None
+    if isinstance(observation_space, spaces.Dict):
+        key = next((k for k in keys if k in observation_space.spaces), None)
+        if key is None:
+            raise ValueError(f"observation space has none of the keys {keys}: {list(observation_space.spaces)}")
+        observation_space = observation_space[key]
+    shape = tuple(observation_space.shape)
+    if len(shape) != 3:
+        raise ValueError(f"expected an image observation (C, W, H) or (W, H, C), got shape {shape}")
+    if channels_last is None:
+        channels_last = shape[-1] in IMAGE_CHANNELS and shape[0] not in IMAGE_CHANNELS
+    c, w, h = (shape[2], shape[0], shape[1]) if channels_last else shape
+    return key, (c, w, h), channels_last
+
+
+class _ImageExtractor(BaseFeaturesExtractor):
+    """Base of the CNN extractors: picks the image out of the observation, channels first."""
+
+    keys: tuple[str, ...] = ()
+
+    def _setup_input(self, observation_space, channels_last):
+        self._key, shape, self._channels_last = image_input(observation_space, self.keys, channels_last)
+        return shape
+
+    def _image(self, observations) -> th.Tensor:
+        x = observations[self._key] if self._key is not None else observations
+        return x.permute(0, 3, 1, 2) if self._channels_last else x
+
+
+class WindowCNN(_ImageExtractor):
+    """Reads the window, ``obs["obs"]`` (3, L_o, L_o) in this suite's training env, or a plain
+    ``Box`` window of ``parallel_env`` in either layout (``image_input``): two 3x3 convolutions,
+    then ``fc_layers`` fully connected layers of ``features_dim`` units (the action mask is the
+    policy's to read). Usable as SB3's ``features_extractor_class`` with ``"CnnPolicy"`` on a
+    SuperSuit vec env, where SB3's own ``NatureCNN`` cannot take a 7x7 window.
 
     With ``fc_layers=2`` and an empty ``net_arch`` this is the paper's network (CNN, two fully
     connected layers, then the softmax or, for the recurrent variants, the recurrent layer).
     """
 
-    def __init__(self, observation_space: spaces.Dict, features_dim: int = 128, channels: int = 32,
-                 fc_layers: int = 1):
+    keys = ("obs", "observation")
+
+    def __init__(self, observation_space: spaces.Space, features_dim: int = 128, channels: int = 32,
+                 fc_layers: int = 1, channels_last: bool | None = None):
         super().__init__(observation_space, features_dim)
-        c, w, h = observation_space["obs"].shape
+        c, w, h = self._setup_input(observation_space, channels_last)
         self.cnn = nn.Sequential(
             nn.Conv2d(c, channels, 3, padding=1), nn.ReLU(),
             nn.Conv2d(channels, 2 * channels, 3), nn.ReLU(),
@@ -51,8 +96,8 @@ class WindowCNN(BaseFeaturesExtractor):
             n_flat = self.cnn(th.zeros(1, c, w, h)).shape[1]
         self.linear = _fully_connected(n_flat, features_dim, fc_layers)
 
-    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        return self.linear(self.cnn(observations["obs"]))
+    def forward(self, observations) -> th.Tensor:
+        return self.linear(self.cnn(self._image(observations)))
 
 
 def _fully_connected(n_in: int, width: int, layers: int) -> nn.Sequential:
@@ -62,8 +107,9 @@ def _fully_connected(n_in: int, width: int, layers: int) -> nn.Sequential:
     return nn.Sequential(*modules)
 
 
-class StateCNN(BaseFeaturesExtractor):
-    """Reads ``obs["state"]`` (4, W, H): the centralised critic's input (two strided 3x3
+class StateCNN(_ImageExtractor):
+    """Reads ``obs["state"]`` (4, W, H), or a plain ``Box`` state in either layout: the
+    centralised critic's input (two strided 3x3
     convolutions, average pooling to ``pooled`` x ``pooled`` where the map is larger than that,
     ``fc_layers`` fully connected).
 
@@ -72,10 +118,12 @@ class StateCNN(BaseFeaturesExtractor):
     critic's time); on larger grids the pooling keeps the critic's size fixed.
     """
 
-    def __init__(self, observation_space: spaces.Dict, features_dim: int = 128, channels: int = 8,
-                 pooled: int = 5, fc_layers: int = 1, pool_always: bool = False):
+    keys = ("state",)
+
+    def __init__(self, observation_space: spaces.Space, features_dim: int = 128, channels: int = 8,
+                 pooled: int = 5, fc_layers: int = 1, pool_always: bool = False, channels_last: bool | None = None):
         super().__init__(observation_space, features_dim)
-        c, w, h = observation_space["state"].shape
+        c, w, h = self._setup_input(observation_space, channels_last)
         convs = [nn.Conv2d(c, channels, 3, stride=2, padding=1), nn.ReLU(),
                  nn.Conv2d(channels, 2 * channels, 3, stride=2, padding=1), nn.ReLU()]
         with th.no_grad():
@@ -84,8 +132,8 @@ class StateCNN(BaseFeaturesExtractor):
         self.cnn = nn.Sequential(*convs, *pool, nn.Flatten())
         self.linear = _fully_connected(2 * channels * pooled * pooled, features_dim, fc_layers)
 
-    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        return self.linear(self.cnn(observations["state"]))
+    def forward(self, observations) -> th.Tensor:
+        return self.linear(self.cnn(self._image(observations)))
 
 
 class _MaskedLogits:
