@@ -1,8 +1,8 @@
-"""Hand-written controllers (``shared/BASELINES.md``), all answering ``predict`` like an SB3 model.
+"""Hand-written controllers (``docs/baselines.md``), all answering ``predict`` like an SB3 model.
 
 ``random``, ``acmommt``, ``aco`` (the paper's baselines) and ``lawnmower``, ``greedy`` (beyond the
 paper). Each takes its numeric parameters from a small frozen dataclass (``Controller.Params``)
-whose defaults are BASELINES.md's, so the tuner can search them. The list of controllers is
+whose defaults are ``docs/baselines.md``'s, so the tuner can search them. The list of controllers is
 ``uav_marl.registry`` (``registry.names("heuristic")``): register a new one there.
 """
 

@@ -1,6 +1,6 @@
 """A-CMOMMT (Parker 2002): attraction to believed targets, repulsion from known UAVs.
 
-Reconstruction after ``shared/BASELINES.md``: the shapes of ``f`` and ``g`` and the low weight of
+Reconstruction after ``docs/baselines.md``: the shapes of ``f`` and ``g`` and the low weight of
 targets already watched by another UAV are Parker's; the grid distances are this suite's defaults.
 Without a believed target and with a negligible resultant, a UAV heads for a random waypoint drawn
 from its own generator.

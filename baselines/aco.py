@@ -1,6 +1,6 @@
 """ACO pheromone search with an A-CMOMMT tracking override (after HAPF-ACO / ACO-APF).
 
-A reconstruction (``shared/BASELINES.md``): each UAV is an ant with its own pheromone map ``tau``.
+A reconstruction (``docs/baselines.md``): each UAV is an ant with its own pheromone map ``tau``.
 Cells just sensed by the UAV or its neighbours (``E_i == t``) evaporate, the rest regrow toward
 ``tau_max``; maps are fused by an element-wise min over neighbours. A move is chosen by Ant Colony
 System's rule over ``tau^a * eta^b * psi`` (``eta``: expected new information around the cell,

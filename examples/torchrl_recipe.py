@@ -65,7 +65,8 @@ def main(argv=None) -> dict:
         allowed = data[MASK].gather(-1, chosen.unsqueeze(-1)).squeeze(-1)
         off_grid += int((~allowed).sum())
         with torch.no_grad():
-            loss.value_estimator(data, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
+            loss.value_estimator(data, params=loss.critic_network_params,
+                                 target_params=loss.target_critic_network_params)
         flat = data.reshape(-1)
         for _ in range(4):
             for batch in flat.split(100):

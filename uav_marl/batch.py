@@ -71,7 +71,7 @@ class BatchedWorld:
 
     # ------------------------------------------------------------------ dynamics
     def step(self, actions: np.ndarray) -> None:
-        """Advance every copy one step with ``actions`` ``(B, n)`` (ints in 0..8), SPEC.md's order."""
+        """Advance every copy one step with ``actions`` ``(B, n)`` (ints in 0..8), ``docs/model.md``'s order."""
         c = self.config
         b = self._batch_index[:, None]
         n = c.n_uavs

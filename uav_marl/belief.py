@@ -17,7 +17,7 @@ import functools
 
 import numpy as np
 
-#: Bound on log-odds magnitudes (SPEC.md decision: ``P_D = 1`` or ``P_F = 0`` would be infinite).
+#: Bound on log-odds magnitudes (a decision of ``docs/model.md``: ``P_D = 1`` or ``P_F = 0`` would be infinite).
 Q_MAX = 20.0
 
 

@@ -1,8 +1,8 @@
 """Scenario configuration: one frozen dataclass, validated once.
 
-Defaults are the paper's Table 2 and Section 6 (see ``shared/SPEC.md``). Every field is checked in
-``__post_init__``; an impossible value raises a ``ValueError`` naming the field and the allowed
-range, an unknown keyword raises a ``TypeError`` naming it.
+Defaults are the paper's Table 2 and Section 6 (see ``docs/model.md``, "Parameters"). Every field
+is checked in ``__post_init__``; an impossible value raises a ``ValueError`` naming the field and the
+allowed range, an unknown keyword raises a ``TypeError`` naming it.
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ import numpy as np
 from uav_marl import registry
 from uav_marl.paths import results_dir
 
-#: SPEC.md's "Results to reproduce": Fig. 4's end values, Table 4.
+#: ``docs/model.md``'s "Results the paper reports": Fig. 4's end values, Table 4.
 PAPER_FIG4 = {
     "mappo": {"mean_uav_return": 110, "observation_rate": 0.28, "exploration_rate": 0.81},
     "ippo": {"mean_uav_return": 110, "observation_rate": 0.28, "exploration_rate": 0.81},

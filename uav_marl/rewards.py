@@ -1,4 +1,4 @@
-"""Section 5.3's reward, one pure function per term, all UAVs at once (``shared/SPEC.md``).
+"""Section 5.3's reward, one pure function per term, all UAVs at once (``docs/model.md``).
 
 ``r_i,t = r1 + r2 - r3``; distances are Euclidean in cells, compared with a tolerance of 1e-9.
 Arrays may carry leading batch dimensions (many worlds at once): UAVs and targets are the last axes.

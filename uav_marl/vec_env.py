@@ -3,7 +3,7 @@
 ``make_vec_env`` builds ``TrainingEnv`` (the PettingZoo env with dict observations), flattens it with
 SuperSuit's ``pettingzoo_env_to_vec_env_v1``, concatenates copies with ``concat_vec_envs_v1``
 (``base_class="gymnasium"``) and wraps the result in ``UavVecEnv``, a small SB3 ``VecEnv`` of our own
-in place of SuperSuit's SB3 wrapper. It fixes the traps listed in ``shared/BASELINES.md``:
+in place of SuperSuit's SB3 wrapper. It fixes the traps listed in ``docs/baselines.md``:
 
 - truncation at the time limit is reported as ``info["TimeLimit.truncated"] = True`` beside the
   terminal observation, so SB3 bootstraps the value there instead of treating it as termination;

@@ -2,7 +2,7 @@
 
 One ``World`` holds the ground truth (UAV cells, continuous target positions), every UAV's
 cognitive maps (log-odds ``Q``, search status ``E``, UAV locations ``L``), the global coverage
-``F`` and the metric counters. ``step`` follows SPEC.md's order: move UAVs and targets, sensing
+``F`` and the metric counters. ``step`` follows ``docs/model.md``'s order: move UAVs and targets, sensing
 areas and neighbours, detections, ``Q``/``E``/``L`` updates (``uav_marl.belief``), metrics and
 rewards. All UAVs are processed at once; no Python loop over cells, UAVs or pairs.
 
@@ -248,7 +248,7 @@ class World:
         self.target_positions = np.minimum(new, np.nextafter(size, 0.0))
 
     def step(self, actions: np.ndarray) -> None:
-        """Advance one step with ``actions`` (int array ``(n_uavs,)`` in 0..8), in SPEC.md's order."""
+        """Advance one step with ``actions`` (int array ``(n_uavs,)`` in 0..8), in ``docs/model.md``'s order."""
         if self.timings is None:
             self._move(actions)
             self._sense()
