@@ -23,8 +23,10 @@ LAYERS = {
     "baselines.lawnmower": 9.5, "baselines.greedy": 9.5, "baselines": 10,
     "uav_marl.evaluation": 11,
     "uav_marl.imitation": 10.5,
+    "uav_marl.runs": 11.5, "uav_marl.callbacks": 11.8,
     "uav_marl.learning": 12,
-    "tuning": 13, "tuning.samplers": 13, "tuning.study": 13.5, "uav_marl.report": 13.2, "uav_marl.experiments": 13.5,
+    "tuning": 13, "tuning.samplers": 13, "tuning.pruning": 13.2, "tuning.study": 13.5,
+    "uav_marl.report": 13.2, "uav_marl.experiments": 13.5,
     "uav_marl.cli": 14, "uav_marl.__main__": 15,
 }
 

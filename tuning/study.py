@@ -46,7 +46,7 @@ from uav_marl.evaluation import (
     save_figure,
     write_atomic,
 )
-from uav_marl.learning import EvaluationCallback, RunSpec, TrainingStopped, train
+from uav_marl.learning import RunSpec, TrainingStopped, train
 from uav_marl.rollout import ACTION_MODES
 
 # Heartbeat retries and fail_stale_trials are stable in practice but flagged experimental.
@@ -192,6 +192,7 @@ class Objective:
         return self.value(metrics)
 
     def _train(self, trial: optuna.Trial, params: dict[str, Any]):
+        from tuning.pruning import TrialEvalCallback
         from uav_marl.policies import load_policy
 
         spec = RunSpec(self.method, "train", seed=trial.number, timesteps=self.timesteps,
@@ -206,22 +207,6 @@ class Objective:
         except FloatingPointError as exc:  # NaN loss: prune instead of crashing the study
             raise optuna.TrialPruned(str(exc)) from exc
         return load_policy(spec.directory / "policy.json", expect_method=self.method)
-
-
-class TrialEvalCallback(EvaluationCallback):
-    """rl-baselines3-zoo's ``TrialEvalCallback`` shape: each periodic evaluation is reported to the
-    trial; when the pruner says so, training stops (``_on_step`` returns False)."""
-
-    def __init__(self, *args, trial: optuna.Trial, objective: Objective, **kwargs):
-        super().__init__(*args, **kwargs)
-        self.trial, self.objective, self.is_pruned = trial, objective, False
-
-    def on_evaluation(self, env_steps: int, results: dict[str, dict[str, float]]) -> bool:
-        if self.objective.pareto or env_steps == 0:
-            return True  # Optuna prunes single-objective studies only
-        self.trial.report(float(self.objective.value(results[self.objective.action_mode])), env_steps)
-        self.is_pruned = self.trial.should_prune()
-        return not self.is_pruned
 
 
 # ---------------------------------------------------------------------------------- workers

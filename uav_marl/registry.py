@@ -254,7 +254,7 @@ _LEARNED = (
     ("rmappo", _RPPO, _RPOLICY, True, True, 2.4, "MAPPO with an LSTM (the paper: GRU)"),
 )
 for _name, _algo, _policy, _central, _recurrent, _cost, _text in _LEARNED:
-    register(_name, kind="learned", params="uav_marl.learning:TrainParams",
+    register(_name, kind="learned", params="uav_marl.runs:TrainParams",
              sampler="tuning.samplers:sample_ppo_params", algorithm=_algo, policy=_policy,
              centralised=_central, recurrent=_recurrent, cost=_cost, description=_text)
 
