@@ -58,6 +58,9 @@ def run_cli(*args, cwd):
     (["train", "--algo", "ippo", "--keep-checkpoints", "0", "--out", "runs"], "keep-checkpoints must be an integer"),
     (["train", "--algo", "ippo", "--seed", str(2**32), "--out", "runs"], "seed must be an integer in 0..2^32 - 1"),
     (["experiment", "convergence", "--algos", "ippo", "--timesteps", "0", "--out", "c"], "--timesteps must be >= 1"),
+    (["experiment", "fig6", "--methods", "aco", "--episodes", "100000000", "--out", "f6"], "--episodes must be in"),
+    (["experiment", "fig6", "--methods", "aco", "--seed", "-3", "--out", "f6"], "--seed must be >= 0"),
+    (["tune", "--method", "aco", "--episodes", "100000000"], "--episodes must be in 1..100000"),
     (["tune", "--method", "aco", "--storage", "sqlite:////nonexistent/dir/s.db"],
      "folder /nonexistent/dir does not exist"),
 ])

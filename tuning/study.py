@@ -40,6 +40,7 @@ from uav_marl.evaluation import (
     DEFAULT_ACTION_MODE,
     SEED_BASE,
     EpisodeTask,
+    check_episode_flags,
     chunks,
     parallel_map,
     run_chunk,
@@ -362,6 +363,7 @@ def _tune(args) -> None:
             raise UsageError(f"{flag} must be >= 1, got {value}")
     if any(u < 1 for u in args.uavs):
         raise UsageError(f"--uavs must all be >= 1, got {args.uavs}")
+    check_episode_flags(args.episodes, SEED_BASE, args.jobs)  # trials are evaluated on the benchmark's seeds
     if args.heldout < 0:
         raise UsageError(f"--heldout must be >= 0 (episodes per UAV count; 0 = no held-out check), got {args.heldout}")
     if args.storage is not None and not _looks_like_url(args.storage):

@@ -752,15 +752,21 @@ def check_method_params(method: str, params: dict[str, Any], source: str = "para
 def _check_common(args) -> None:
     if args.uavs is not None and any(u < 1 for u in args.uavs):
         raise HarnessError(f"--uavs must all be >= 1, got {args.uavs}")
-    if args.episodes is not None and not 1 <= args.episodes <= MAX_EPISODES:
+    check_episode_flags(args.episodes, args.seed, args.jobs)
+
+
+def check_episode_flags(episodes: int | None, seed: int, jobs: int) -> None:
+    """``--episodes``, ``--seed`` and ``--jobs`` of every command that plans episodes (evaluate,
+    benchmark, fig6, tune): one line naming the flag and what is allowed."""
+    if episodes is not None and not 1 <= episodes <= MAX_EPISODES:
         raise HarnessError(f"--episodes must be in 1..{MAX_EPISODES} per setting (split a larger study over "
-                           f"--seed ranges), got {args.episodes}")
-    if args.jobs < 1:
-        raise HarnessError(f"--jobs must be >= 1, got {args.jobs}")
-    last = args.seed + (args.episodes or PAPER_EPISODES) - 1
-    if args.seed < 0 or last > MAX_SEED:
+                           f"--seed ranges), got {episodes}")
+    if jobs < 1:
+        raise HarnessError(f"--jobs must be >= 1, got {jobs}")
+    last = seed + (episodes or PAPER_EPISODES) - 1
+    if seed < 0 or last > MAX_SEED:
         raise HarnessError(f"--seed must be >= 0 and the last episode's seed (--seed + --episodes - 1) at most "
-                           f"2^63 - 1 = {MAX_SEED}, got --seed {args.seed}")
+                           f"2^63 - 1 = {MAX_SEED}, got --seed {seed}")
 
 
 def method_tasks(method: str, scenario: str, uavs: Sequence[int], episodes: int, seed: int,

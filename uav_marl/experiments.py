@@ -327,7 +327,9 @@ def plot_fig6(summary, path: Path) -> Path:
 
 
 def _fig6(args) -> None:
-    from uav_marl.evaluation import available_methods, read_rows, rows_of, run_tasks, summarize
+    from uav_marl.evaluation import available_methods, check_episode_flags, read_rows, rows_of, run_tasks, summarize
+
+    check_episode_flags(args.episodes, args.seed, args.jobs)
 
     methods = args.methods or [m for m in available_methods() if m in ("acmommt", "aco") or registry.get(m).learned]
     out = Path(args.out)

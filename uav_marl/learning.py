@@ -256,7 +256,7 @@ def _check_same_run(meta_path: Path, spec: RunSpec, params: TrainParams) -> None
     """A resume must continue the run that was started: same algorithm, scenario, parameters."""
     try:
         meta = json.loads(meta_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise UsageError(f"{meta_path} cannot be read ({exc}); remove the run folder to start again") from None
     saved = meta.get("params", {})
     ours = dataclasses.asdict(params)
