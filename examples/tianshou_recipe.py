@@ -96,8 +96,9 @@ def main(argv=None) -> dict:
 
     # a greedy evaluation rollout of the trained policy, masked the same way
     eval_buffer = VectorReplayBuffer(args.max_steps * n_uavs + 10, buffer_num=1)
-    eval_stats = Collector(algorithm, DummyVectorEnv([lambda: make_env(args.max_steps)]), eval_buffer).collect(
-        n_episode=1, reset_before_collect=True)
+    eval_envs = DummyVectorEnv([lambda: make_env(args.max_steps)])
+    eval_envs.seed(1)
+    eval_stats = Collector(algorithm, eval_envs, eval_buffer).collect(n_episode=1, reset_before_collect=True)
     data = eval_buffer[:len(eval_buffer)]
     eval_off_grid = int((~data.obs.mask[np.arange(len(data)), data.act]).sum())
     eval_reward = float(np.mean(eval_stats.returns) / args.max_steps)

@@ -91,3 +91,29 @@ def test_report_counts_the_points_where_a_variant_reaches_the_heuristics(tmp_pat
     pd.DataFrame(rows).to_csv(tmp_path / "benchmark" / "summary.csv", index=False)
     lines = fig7_section(tmp_path)
     assert "| mappo-tuned [sample] | 1 of 2 | 1 of 2 | 2 of 2 | 2 of 2 |" in lines
+
+
+def test_kickstart_tables_count_points_at_or_above_both_heuristics_and_who_dominates(tmp_path):
+    from uav_marl.report import against_heuristics, write_report
+
+    def row(method, n, o, e):
+        return {"method": method, "action_mode": "native" if method in ("acmommt", "aco", "greedy") else "spread",
+                "scenario": "20x20", "n_uavs": n, "observation_rate_mean": o, "exploration_rate_mean": e}
+
+    rows = [row("acmommt", 4, 0.60, 0.86), row("aco", 4, 0.59, 0.88), row("greedy", 4, 0.5, 0.9),
+            row("mappo-kick", 4, 0.61, 0.89),  # at or above both on both rates
+            row("acmommt", 6, 0.70, 0.90), row("aco", 6, 0.69, 0.92), row("greedy", 6, 0.5, 0.95),
+            row("mappo-kick", 6, 0.65, 0.91)]  # above A-CMOMMT in exploration only; ACO beats it on both
+    table = against_heuristics(pd.DataFrame(rows))
+    assert table == [["mappo-kick [spread]", "1", "2", "1", "1", "1 of 2", "aco (1)"]]
+    for sub in ("heldout", "fig7"):
+        (tmp_path / "kickstart" / sub).mkdir(parents=True)
+    pd.DataFrame(rows).to_csv(tmp_path / "kickstart" / "fig7" / "summary.csv", index=False)
+    held = pd.DataFrame([{**row("mappo-kick", 5, 0.6, 0.88), "runs": 3, "episodes": 50, **{
+        f"{m}_{k}": 0.5 for m in ("observation_rate", "exploration_rate", "mean_uav_return")
+        for k in ("mean", "ci_low", "ci_high")}}])
+    held.to_csv(tmp_path / "kickstart" / "heldout" / "summary.csv", index=False)
+    write_report(tmp_path)
+    text = (tmp_path / "kickstart" / "tables.md").read_text()
+    assert "| mappo-kick [spread] | 3 | 150 |" in text
+    assert "| mappo-kick [spread] | 1 | 2 | 1 | 1 | 1 of 2 | aco (1) |" in text
