@@ -109,7 +109,7 @@ def test_kickstart_tables_count_points_at_or_above_both_heuristics_and_who_domin
     for sub in ("heldout", "fig7"):
         (tmp_path / "kickstart" / sub).mkdir(parents=True)
     pd.DataFrame(rows).to_csv(tmp_path / "kickstart" / "fig7" / "summary.csv", index=False)
-    held = pd.DataFrame([{**row("mappo-kick", 5, 0.6, 0.88), "runs": 3, "episodes": 50, **{
+    held = pd.DataFrame([{**row("mappo-kick", 5, 0.6, 0.88), "runs": 3, "episodes": 150, **{
         f"{m}_{k}": 0.5 for m in ("observation_rate", "exploration_rate", "mean_uav_return")
         for k in ("mean", "ci_low", "ci_high")}}])
     held.to_csv(tmp_path / "kickstart" / "heldout" / "summary.csv", index=False)

@@ -283,7 +283,7 @@ def kickstart_tables(root: Path) -> list[str]:
         lines += ["Training scenario, held-out seeds (mean [95% interval]; learned methods pool their training "
                   "seeds with the two-stage bootstrap):", ""]
         lines += markdown_table(
-            [[_label(r.method, r.action_mode), int(r.runs), int(r.episodes) * int(r.runs), _ci(r, "observation_rate"),
+            [[_label(r.method, r.action_mode), int(r.runs), int(r.episodes), _ci(r, "observation_rate"),
               _ci(r, "exploration_rate"), _ci(r, "mean_uav_return", 1)] for _, r in s.iterrows()],
             ["method", "seeds", "episodes", "observation rate", "exploration rate", "return per UAV (paper's)"])
         lines += [""]
