@@ -128,8 +128,9 @@ def main(argv=None) -> dict:
     agent.set_training_mode(False)
     before = env.off_grid
     fitness = agent.test(vec_env, max_steps=args.max_steps, loop=2)
+    per_step = float(fitness) / (args.max_steps * len(ids))
     print(f"evaluation (IPPO.test, 2 episodes): mean episode return of the team {float(fitness):.2f} "
-          f"({float(fitness) / (args.max_steps * len(ids)):.3f} per UAV step), off-grid actions {env.off_grid - before}")
+          f"({per_step:.3f} per UAV step), off-grid actions {env.off_grid - before}")
     print(f"agilerl recipe done: {len(history)} iterations, off-grid actions chosen: {env.off_grid}")
     return {"rewards": history, "eval_fitness": float(fitness), "off_grid": env.off_grid}
 

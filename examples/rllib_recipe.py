@@ -8,7 +8,8 @@ What the client needs:
 - ``mask_in_observation=True``: RLlib's masking module (``ActionMaskingTorchRLModule``, shipped in
   ``ray.rllib.examples``) wants a Dict observation holding the mask. It reads the keys
   ``"action_mask"`` and ``"observations"`` (plural), so the small wrapper below renames this env's
-  ``"observation"`` key; the mask in ``infos`` is not used by RLlib.
+  ``"observation"`` key; the mask in ``infos`` is not used by RLlib. (In Ray 2.61 that module
+  still derives from the deprecated ``PPOTorchRLModule`` and logs a DeprecationWarning.)
 - ``ParallelPettingZooEnv.render()`` calls ``render(self.render_mode)``, but PettingZoo's
   ``render()`` takes no argument (TypeError); the wrapper's ``render()`` calls it without one.
 
@@ -23,24 +24,20 @@ Prints the mean reward per UAV step of each iteration's episodes and the number 
 from __future__ import annotations
 
 import argparse
-import os
 
 import gymnasium as gym
 import numpy as np
+import ray
+import torch
+from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.callbacks.callbacks import RLlibCallback
+from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+from ray.rllib.examples.rl_modules.classes.action_masking_rlm import ActionMaskingTorchRLModule
+from ray.tune.registry import register_env
 
-os.environ.setdefault("RAY_DEDUP_LOGS", "0")
-
-import ray  # noqa: E402
-import torch  # noqa: E402
-from ray.rllib.algorithms.ppo import PPOConfig  # noqa: E402
-from ray.rllib.callbacks.callbacks import RLlibCallback  # noqa: E402
-from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec  # noqa: E402
-from ray.rllib.core.rl_module.rl_module import RLModuleSpec  # noqa: E402
-from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv  # noqa: E402
-from ray.rllib.examples.rl_modules.classes.action_masking_rlm import ActionMaskingTorchRLModule  # noqa: E402
-from ray.tune.registry import register_env  # noqa: E402
-
-from uav_marl import uav_search_track_v0  # noqa: E402
+from uav_marl import uav_search_track_v0
 
 
 class UavEnv(ParallelPettingZooEnv):

@@ -16,7 +16,7 @@ What the client needs:
 - Outside Tianshou's ``Trainer``, ``update()`` must run inside ``policy_within_training_step``;
   and ``MultiAgentPolicy`` does not pass that flag on to the agents' policies, so the recipe sets
   it on the shared DQN policy as well (otherwise collection would use ``eps_inference``, i.e.
-  never explore).
+  never explore; Tianshou's own ``Trainer`` sets it on the multi-agent policy only, too).
 
 Prints the mean reward per UAV step of each iteration's finished episodes and the number of
 off-grid (masked) actions the policy chose in its rollouts, which must be 0.

@@ -278,15 +278,17 @@ def test_workers_are_capped_at_the_work_and_the_cores(monkeypatch):
             seen["workers"] = max_workers
             raise RuntimeError("stop")
 
-    monkeypatch.setattr(ev, "ProcessPoolExecutor", Pool)
+    from uav_marl import runner
+
+    monkeypatch.setattr(runner, "ProcessPoolExecutor", Pool)
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
     with pytest.raises(RuntimeError):
-        list(ev.parallel_map(abs, [1, 2, 3], jobs=500))
+        list(runner.parallel_map(abs, [1, 2, 3], jobs=500))
     assert seen["workers"] == 3
     with pytest.raises(RuntimeError):
-        list(ev.parallel_map(abs, list(range(10)), jobs=500))
+        list(runner.parallel_map(abs, list(range(10)), jobs=500))
     assert seen["workers"] == 4
-    assert list(ev.parallel_map(abs, [-1], jobs=500)) == [(-1, 1)]  # one item: in this process
+    assert list(runner.parallel_map(abs, [-1], jobs=500)) == [(-1, 1)]  # one item: in this process
 
 
 BAD_ACTIONS = {"fractional": 2.7, "too large": 9, "negative": -1, "nan": float("nan"), "text": "E",
