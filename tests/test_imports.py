@@ -27,7 +27,8 @@ LAYERS = {
     "uav_marl.runs": 11.5, "uav_marl.callbacks": 11.8,
     "uav_marl.learning": 12,
     "tuning": 13, "tuning.samplers": 13, "tuning.pruning": 13.2, "tuning.study": 13.5,
-    "uav_marl.report": 13.2, "uav_marl.experiments": 13.5,
+    "uav_marl.report": 13.2, "uav_marl.convergence": 13.3, "uav_marl.figures": 13.3, "uav_marl.ablation": 13.4,
+    "uav_marl.experiments": 13.5,
     "uav_marl.cli": 14, "uav_marl.__main__": 15,
 }
 
@@ -63,3 +64,16 @@ def test_every_module_has_a_layer():
 def test_imports_only_lower_layers(name, path):
     wrong = sorted(m for m in imported(path) if m != name and LAYERS[m] >= LAYERS[name])
     assert not wrong, f"{name} (layer {LAYERS[name]}) imports {wrong}, which are not below it"
+
+
+@pytest.mark.parametrize("name,path", list(modules()), ids=[n for n, _ in modules()])
+def test_no_module_imports_another_modules_private_names(name, path):
+    """``from uav_marl.x import _y`` would read another module's private name; the names a module
+    shares are public."""
+    wrong = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in ("uav_marl", "baselines",
+                                                                                               "tuning"):
+            wrong += [f"{node.module}.{a.name}" for a in node.names if a.name.startswith("_")
+                      and not a.name.startswith("__")]
+    assert not wrong, f"{name} imports private names {wrong}"

@@ -280,11 +280,17 @@ def give_heartbeat_to_silent_trials(study: optuna.Study, storage, heartbeat: int
 
     grace = datetime.timedelta(seconds=2 * heartbeat)
     now = datetime.datetime.now()
+    study_id = None
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        if t._trial_id in seeded or t.datetime_start is None or now - t.datetime_start < grace:
+        if t.datetime_start is None or now - t.datetime_start < grace:
             continue
-        seeded.add(t._trial_id)
-        storage.record_heartbeat(t._trial_id)
+        if study_id is None:  # the storage's public lookups (a FrozenTrial's id is private)
+            study_id = storage.get_study_id_from_name(study.study_name)
+        trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, t.number)
+        if trial_id in seeded:
+            continue
+        seeded.add(trial_id)
+        storage.record_heartbeat(trial_id)
 
 
 def _worker_process(args) -> int:

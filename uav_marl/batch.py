@@ -17,7 +17,15 @@ import numpy as np
 
 from uav_marl import belief, metrics, rewards
 from uav_marl.config import ScenarioConfig
-from uav_marl.world import MOVES, TeamKnowledge, World, block_means, first_episode_entropy, observation_channels
+from uav_marl.world import (
+    MOVES,
+    GridTables,
+    TeamKnowledge,
+    World,
+    block_means,
+    first_episode_entropy,
+    observation_channels,
+)
 
 
 def batched_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -35,9 +43,9 @@ class BatchedWorld:
         if batch < 1:
             raise ValueError(f"batch must be >= 1, got {batch}")
         self.config, self.batch = config, batch
-        self._template = World(config)  # the precomputed tables (disc, windows, masks) are World's
-        t = self._template
-        self.shape, self.offsets, self._pad, self._padded_shape = t.shape, t.offsets, t._pad, t._padded_shape
+        self.tables = GridTables(config)  # the precomputed tables (disc, windows, masks), shared with World
+        t = self.tables
+        self.shape, self.offsets, self._pad, self._padded_shape = t.shape, t.offsets, t.pad, t.padded_shape
         self._batch_index = np.arange(batch)
         n, k = config.n_uavs, len(self.offsets)
         wp, hp = self._padded_shape
@@ -124,14 +132,14 @@ class BatchedWorld:
         self.local_exploration = exploration
         overlap = rewards.overlap_penalty(uav_uav, c.sensing_radius, c.w_overlap)
         self.rewards = track + explore - overlap
-        self.masks = self._template._mask_table[self.uav_positions[..., 0], self.uav_positions[..., 1]]
+        self.masks = self.tables.mask_table[self.uav_positions[..., 0], self.uav_positions[..., 1]]
 
     def _move_targets(self) -> None:
         """``World._move_targets`` for every copy: draws per copy, arithmetic batched."""
         c = self.config
         if c.target_speed == 0:
             return
-        size = self._template._size
+        size = self.tables.size
         if c.target_motion == "random_walk":
             heading = np.stack([rng.uniform(0.0, 2.0 * np.pi, c.n_targets) for rng in self.target_rngs])
             step = np.empty((*heading.shape, 2))  # (uniform has no out=; the draws are small)
@@ -153,11 +161,11 @@ class BatchedWorld:
     # ------------------------------------------------------------------ views
     def observations(self) -> np.ndarray:
         """float32 ``(B, n, 3, L_o, L_o)``: every copy's windows (``World.observations``)."""
-        c, tpl = self.config, self._template
+        c, tpl = self.config, self.tables
         cell = self.uav_positions[..., 0] * c.height + self.uav_positions[..., 1]  # (B, n)
         offset = (self._batch_index[:, None] * c.n_uavs + np.arange(c.n_uavs)[None, :]) * c.n_cells
-        index = tpl._window_index[cell] + offset[..., None, None]
-        inside = tpl._window_inside[cell]
+        index = tpl.window_index[cell] + offset[..., None, None]
+        inside = tpl.window_inside[cell]
         obs = np.empty((self.batch, c.n_uavs, observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
         q = self.log_odds.reshape(-1)[index]
         obs[:, :, 0] = np.where(inside, 1.0 / (1.0 + np.exp(q)), 0.0)

@@ -199,7 +199,7 @@ def method_tasks(method: str, scenario: str, uavs: Sequence[int], episodes: int,
             for m in models for mode in action_modes for n in uavs for k in range(episodes)]
 
 
-def _evaluate(args) -> None:
+def evaluate_command(args) -> None:
     _check_common(args)
     set_device(args.device)
     params = load_params_file(args.params, [args.method]).get(args.method)
@@ -221,7 +221,7 @@ def benchmark_tasks(methods, scales, uavs, episodes, seed, params_by_method,
             for t in method_tasks(m, s, uavs, episodes, seed, params_by_method.get(m), None, action_modes)]
 
 
-def _benchmark(args) -> None:
+def benchmark_command(args) -> None:
     _check_common(args)
     set_device(args.device)
     methods = args.methods or available_methods()
@@ -281,7 +281,7 @@ def add_commands(sub) -> None:
                    help="torch device of learned policies (auto = CUDA when torch sees it)")
     add_scheduler_flag(p)
     p.add_argument("--out", default="runs/evaluate/episodes.csv", help="episodes CSV (appended; rerun to resume)")
-    p.set_defaults(func=_evaluate)
+    p.set_defaults(func=evaluate_command)
 
     b = sub.add_parser("benchmark", help="the paper's Fig. 7 / Table 4 grid for every available method",
                        description="The paper's Fig. 7 / Table 4 grid: every method, three scales, 4-10 UAVs.",
@@ -303,7 +303,7 @@ def add_commands(sub) -> None:
     add_scheduler_flag(b)
     b.add_argument("--out-dir", default=None, help="default runs/benchmark (quick: runs/benchmark/quick); "
                    "the committed tables: results/benchmark")
-    b.set_defaults(func=_benchmark)
+    b.set_defaults(func=benchmark_command)
 
 
 __all__ = ["EpisodeTask", "HarnessError", "controller_seed", "run_episode", "run_tasks", "summarize"]

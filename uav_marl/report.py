@@ -351,5 +351,5 @@ def write_report(root: Path | None = None) -> Path:
     return path
 
 
-def _report(args) -> None:
+def report_command(args) -> None:
     print(f"wrote {write_report(Path(args.results) if args.results else None)}")

@@ -139,33 +139,49 @@ def action_masks(positions: np.ndarray, width: int, height: int) -> np.ndarray:
     return inside.astype(np.int8)
 
 
+class GridTables:
+    """The tables every world of one scenario precomputes, with public names (``World`` and
+    ``uav_marl.batch.BatchedWorld`` read the same ones):
+
+    - ``offsets``: the sensing disc's cell offsets; ``pad`` its radius in cells and
+      ``padded_shape`` the grid padded by it (discs are written into padded maps, no bounds test);
+    - ``window_index`` / ``window_inside`` ``(cells, L_o, L_o)``: for every grid cell, the flat
+      indices of its observation window (clipped to the grid) and which of them lie inside, so an
+      observation is a few gathers, cost ``n x L_o^2``;
+    - ``mask_table`` ``(W, H, 9)``: the action mask of every cell; ``size``: the grid as floats.
+    """
+
+    def __init__(self, config: ScenarioConfig):
+        c = config
+        self.shape = (c.width, c.height)
+        self.offsets = disc_offsets(c.sensing_radius)
+        half = c.obs_size // 2
+        o = np.arange(-half, half + 1)
+        gx = np.arange(c.width)[:, None, None, None] + o[None, None, :, None]  # (W, 1, L, 1)
+        gy = np.arange(c.height)[None, :, None, None] + o[None, None, None, :]  # (1, H, 1, L)
+        inside = ((gx >= 0) & (gx < c.width)) & ((gy >= 0) & (gy < c.height))
+        flat = np.clip(gx, 0, c.width - 1) * c.height + np.clip(gy, 0, c.height - 1)
+        self.window_index = flat.reshape(c.n_cells, c.obs_size, c.obs_size)
+        self.window_inside = inside.reshape(c.n_cells, c.obs_size, c.obs_size)
+        self.pad = int(np.abs(self.offsets).max())
+        self.padded_shape = (c.width + 2 * self.pad, c.height + 2 * self.pad)
+        xs, ys = np.meshgrid(np.arange(c.width), np.arange(c.height), indexing="ij")
+        masks = action_masks(np.stack([xs.ravel(), ys.ravel()], 1), c.width, c.height)
+        self.mask_table = masks.reshape(c.width, c.height, N_ACTIONS)
+        self.size = np.array(self.shape, dtype=np.float64)
+
+
 class World:
     """Ground truth, cognitive maps and metrics of one episode."""
 
     def __init__(self, config: ScenarioConfig):
         self.config = config
         c = config
-        self.shape = (c.width, c.height)
-        self.offsets = disc_offsets(c.sensing_radius)
-        half = c.obs_size // 2
-        # For every grid cell, the flat indices of its observation window (clipped to the grid)
-        # and which of them lie inside: observations are then three gathers, cost n x L_o^2.
-        o = np.arange(-half, half + 1)
-        gx = np.arange(c.width)[:, None, None, None] + o[None, None, :, None]  # (W, 1, L, 1)
-        gy = np.arange(c.height)[None, :, None, None] + o[None, None, None, :]  # (1, H, 1, L)
-        inside = ((gx >= 0) & (gx < c.width)) & ((gy >= 0) & (gy < c.height))
-        flat = np.clip(gx, 0, c.width - 1) * c.height + np.clip(gy, 0, c.height - 1)
-        self._window_index = flat.reshape(c.n_cells, c.obs_size, c.obs_size)
-        self._window_inside = inside.reshape(c.n_cells, c.obs_size, c.obs_size)
+        self.tables = GridTables(config)
+        self.shape, self.offsets = self.tables.shape, self.tables.offsets
         self._uav_index = np.arange(c.n_uavs)
         self._eye = np.eye(c.n_uavs, dtype=bool)
-        self._pad = int(np.abs(self.offsets).max())
-        self._padded_shape = (c.width + 2 * self._pad, c.height + 2 * self._pad)
-        xs, ys = np.meshgrid(np.arange(c.width), np.arange(c.height), indexing="ij")
-        self._mask_table = action_masks(np.stack([xs.ravel(), ys.ravel()], 1), c.width, c.height)
-        self._mask_table = self._mask_table.reshape(c.width, c.height, N_ACTIONS)
         self._disc_rows = np.repeat(self._uav_index[:, None], len(self.offsets), axis=1)
-        self._size = np.array(self.shape, dtype=np.float64)
         self.t = 0
         #: Set to a dict to accumulate seconds per part of ``step`` (benchmarks/bench_env.py).
         self.timings: dict[str, float] | None = None
@@ -208,7 +224,7 @@ class World:
         self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self.adjacency, self.shape)
         self.rewards = np.zeros(n, dtype=np.float64)
         self.reward_parts = (np.zeros(n), np.zeros(n), np.zeros(n))  # r1, r2, r3 of the last step
-        self.masks = self._mask_table[self.uav_positions[:, 0], self.uav_positions[:, 1]]
+        self.masks = self.tables.mask_table[self.uav_positions[:, 0], self.uav_positions[:, 1]]
 
     @property
     def target_cells(self) -> np.ndarray:
@@ -227,7 +243,7 @@ class World:
         c = self.config
         if c.target_speed == 0:
             return
-        size = self._size
+        size = self.tables.size
         if c.target_motion == "random_walk":
             heading = self.target_rng.uniform(0.0, 2.0 * np.pi, c.n_targets)
             step = np.empty((c.n_targets, 2))
@@ -276,7 +292,7 @@ class World:
         Discs are written into maps padded by the disc radius: no bounds test is needed."""
         c = self.config
         n, w, h = c.n_uavs, c.width, c.height
-        pad, (wp, hp) = self._pad, self._padded_shape
+        pad, (wp, hp) = self.tables.pad, self.tables.padded_shape
         cells = (self.uav_positions + pad)[:, None, :] + self.offsets[None]  # (n, K, 2), padded
         cx, cy = cells[..., 0], cells[..., 1]
         sensed_padded = np.zeros((n, wp, hp), dtype=bool)
@@ -320,15 +336,15 @@ class World:
         overlap = rewards.overlap_penalty(self._uav_uav, c.sensing_radius, c.w_overlap)
         self.reward_parts = (track, explore, overlap)
         self.rewards = track + explore - overlap
-        self.masks = self._mask_table[self.uav_positions[:, 0], self.uav_positions[:, 1]]
+        self.masks = self.tables.mask_table[self.uav_positions[:, 0], self.uav_positions[:, 1]]
 
     # ------------------------------------------------------------------ views
     def observations(self) -> np.ndarray:
         """float32 ``(n_uavs, 3, L_o, L_o)``: windows of ``P``, ``E / max(t, 1)`` and ``L``."""
         c = self.config
         cell = self.uav_positions[:, 0] * c.height + self.uav_positions[:, 1]
-        index = self._window_index[cell] + (self._uav_index * c.n_cells)[:, None, None]
-        inside = self._window_inside[cell]
+        index = self.tables.window_index[cell] + (self._uav_index * c.n_cells)[:, None, None]
+        inside = self.tables.window_inside[cell]
         obs = np.empty((c.n_uavs, observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
         q = self.log_odds.reshape(-1)[index]
         obs[:, 0] = np.where(inside, 1.0 / (1.0 + np.exp(q)), 0.0)
