@@ -1,17 +1,14 @@
-"""One evaluation harness for every controller, heuristic or learned.
-
-Methods come from ``uav_marl.registry``. A heuristic's predictor is its controller; a learned
-method's is its trained policy (``uav_marl.policies``: the shipped ``models/<method>/seed_<k>``
-files, or a model given with ``--model``). Episodes run through the one team-level rollout
-(``uav_marl.rollout``): a learned method's episodes of one setting go in lockstep, one forward pass
-per step; each worker process keeps one predictor per method and model.
+"""One evaluation harness for every controller, heuristic or learned: the ``evaluate`` and
+``benchmark`` commands, parameter files, and the harness's public names re-exported from its parts
+(``harness``: predictors and tasks; ``store``: the episodes CSV; ``runner``: processes and Dask;
+``stats``: aggregates; ``plots``: Fig. 7).
 
 Episodes are identified by their seed: every method meets the same initial positions and target
 paths on the same seed (target motion has its own generator, see ``uav_marl.world``). One CSV row
 per episode, appended and flushed as it finishes; a rerun skips the rows already there, so an
-interrupted run resumes. A damaged row (cut short, merged with another, unparsable) is reported
-by its line number and never counted as done; a second writer on the same file is refused (a lock
-file). Aggregates are computed from the rows (``summarize``), written atomically.
+interrupted run resumes. A damaged row (cut short, merged with another, unparsable, undecodable) is
+reported by its line number and never counted as done; a second writer on the same file is refused
+(a lock file). Aggregates are computed from the rows (``summarize``), written atomically.
 """
 
 from __future__ import annotations

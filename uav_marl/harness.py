@@ -1,17 +1,11 @@
-"""The harness: its methods' predictors, episode tasks, and the rows they give.
+"""The harness's core: each method's predictor, the episode tasks, and the row an episode gives.
 
-Methods come from ``uav_marl.registry``. A heuristic's predictor is its controller; a learned
-method's is its trained policy (``uav_marl.policies``: the shipped ``models/<method>/seed_<k>``
-files, or a model given with ``--model``). Episodes run through the one team-level rollout
-(``uav_marl.rollout``): a learned method's episodes of one setting go in lockstep, one forward pass
-per step; each worker process keeps one predictor per method and model.
-
-Episodes are identified by their seed: every method meets the same initial positions and target
-paths on the same seed (target motion has its own generator, see ``uav_marl.world``). One CSV row
-per episode, appended and flushed as it finishes; a rerun skips the rows already there, so an
-interrupted run resumes. A damaged row (cut short, merged with another, unparsable) is reported
-by its line number and never counted as done; a second writer on the same file is refused (a lock
-file). Aggregates are computed from the rows (``summarize``), written atomically.
+A heuristic's predictor is its controller (``uav_marl.registry``); a learned method's is its
+trained policy (the shipped ``models/<method>/seed_<k>`` files or ``--model``), identified in every
+row by its training parameters and weights' hash (``model_identity``). A chunk of tasks of one
+setting runs through the one rollout, a learned method's in lockstep; a worker keeps one predictor
+per method and model (``cached_predictor``). Rows go to ``uav_marl.store``, work to
+``uav_marl.runner``; ``uav_marl.evaluation`` holds the commands.
 """
 
 from __future__ import annotations
