@@ -113,7 +113,13 @@ def test_kickstart_tables_count_points_at_or_above_both_heuristics_and_who_domin
         f"{m}_{k}": 0.5 for m in ("observation_rate", "exploration_rate", "mean_uav_return")
         for k in ("mean", "ci_low", "ci_high")}}])
     held.to_csv(tmp_path / "kickstart" / "heldout" / "summary.csv", index=False)
+    run = tmp_path / "kickstart" / "runs" / "train__mappo-kick__0"
+    run.mkdir(parents=True)
+    (run / "imitation.json").write_text(json.dumps({"teacher": "acmommt", "demo_seconds": 11.2, "clone": {
+        "episodes": 160, "seconds": 31.6, "val_accuracy": 0.845}}))
+    pd.DataFrame({"env_steps": [0, 300000], "wall_seconds": [1.0, 1389.4]}).to_csv(run / "learning_curve.csv")
     write_report(tmp_path)
     text = (tmp_path / "kickstart" / "tables.md").read_text()
     assert "| mappo-kick [spread] | 3 | 150 |" in text
     assert "| mappo-kick [spread] | 1 | 2 | 1 | 1 | 1 of 2 | aco (1) |" in text
+    assert "| train__mappo-kick__0 | acmommt | 160 | 11 | 32 | 0.845 | 300000 | 1389 |" in text

@@ -12,6 +12,7 @@ in it comes from those files. Verdict rules, stated in the page itself:
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -286,6 +287,26 @@ def kickstart_tables(root: Path) -> list[str]:
             [[_label(r.method, r.action_mode), int(r.runs), int(r.episodes), _ci(r, "observation_rate"),
               _ci(r, "exploration_rate"), _ci(r, "mean_uav_return", 1)] for _, r in s.iterrows()],
             ["method", "seeds", "episodes", "observation rate", "exploration rate", "return per UAV (paper's)"])
+        lines += [""]
+    runs = sorted((root / "kickstart" / "runs").glob("*/imitation.json"))
+    if runs:
+        lines += ["Compute per run (this 2-core machine, two runs at a time): demonstrations, behaviour cloning "
+                  "and reinforcement learning (the RL column includes its periodic evaluations):", ""]
+        table = []
+        for path in runs:
+            info = json.loads(path.read_text())
+            curve = path.parent / "learning_curve.csv"
+            rl, steps = float("nan"), 0
+            if curve.exists():
+                c = pd.read_csv(curve)
+                rl = float(c.wall_seconds.max()) if len(c) else float("nan")
+                steps = int(c.env_steps.max()) if len(c) else 0
+            clone = info["clone"]
+            table.append([path.parent.name, info["teacher"], clone["episodes"], f"{info['demo_seconds']:.0f}",
+                          f"{clone['seconds']:.0f}", f"{clone.get('val_accuracy', float('nan')):.3f}", steps,
+                          "-" if steps == 0 else f"{rl:.0f}"])
+        lines += markdown_table(table, ["run", "teacher", "demo episodes", "demos, s", "cloning, s",
+                                        "held-out agreement", "RL env steps", "RL, s"])
         lines += [""]
     fig7 = root / "kickstart" / "fig7" / "summary.csv"
     if fig7.exists():
