@@ -127,10 +127,13 @@ def plot_fig4(curves, path: Path, title: str = FIG4_TITLE) -> Path:
             ax.set_xlabel("environment steps")
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
-    fig.legend(list(handles.values()), list(handles), loc="upper center", ncol=max(len(handles), 1), fontsize=8,
-               frameon=False, bbox_to_anchor=(0.5, 0.985))
+    ncol = min(max(len(handles), 1), 4)
+    rows = -(-len(handles) // ncol)
+    top = 1 - (0.35 + 0.2 * rows) / fig.get_figheight()  # room for the title and the legend's rows
+    fig.legend(list(handles.values()), list(handles), loc="upper center", ncol=ncol, fontsize=8,
+               frameon=False, bbox_to_anchor=(0.5, 1 - 0.3 / fig.get_figheight()))
     fig.suptitle(title, fontsize=10, y=0.999)
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.tight_layout(rect=(0, 0, 1, top))
     return save_figure(fig, path)
 
 
