@@ -225,7 +225,7 @@ class CriticWarmupCallback(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         frozen = self.num_timesteps // self.n_uavs <= self.warmup
-        if frozen != self.frozen or frozen:
+        if frozen != self.frozen:
             for p in actor_parameters(self.model.policy):
                 p.requires_grad_(not frozen)
             self.frozen = frozen

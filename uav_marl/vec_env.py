@@ -45,7 +45,6 @@ class TrainingEnv(ParallelEnv):
         self.env = UavSearchTrackEnv(config)
         self.config = config
         self.include_state = include_state
-        self.teacher = teacher
         self._teacher = None
         self._teacher_rng = None
         if teacher is not None:
