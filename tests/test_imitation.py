@@ -77,6 +77,15 @@ def test_distillation_weight_decays_linearly_to_zero():
     assert distill_weight(2.0, 100, 0) == 2.0
     assert distill_weight(2.0, 100, 50) == pytest.approx(1.0)
     assert distill_weight(2.0, 100, 100) == 0.0 and distill_weight(2.0, 100, 500) == 0.0
+    assert distill_weight(2.0, 100, 50, floor=0.5) == pytest.approx(1.25)
+    assert distill_weight(2.0, 100, 100, floor=0.5) == 0.5 == distill_weight(2.0, 100, 10**6, floor=0.5)
+
+
+def test_a_distillation_floor_above_the_weight_is_refused():
+    from uav_marl.runs import TrainParams
+
+    with pytest.raises(ValueError, match="distill_floor must be in"):
+        TrainParams(teacher="aco", distill_coef=0.5, distill_floor=0.6)
 
 
 def test_the_env_labels_each_step_with_the_teachers_action():

@@ -43,14 +43,16 @@ def sample_bc_params(trial: optuna.Trial) -> dict[str, Any]:
 
 def sample_kick_params(trial: optuna.Trial) -> dict[str, Any]:
     """Fine-tuning a cloned policy: PPO's step size and clip, the critic warm-up, the distillation
-    weight and its schedule (the cloning itself keeps its defaults)."""
+    weight and its schedule, down to a floor (the cloning itself keeps its defaults)."""
+    coef = trial.suggest_float("distill_coef", 0.01, 3.0, log=True)
     return {
         "learning_rate": trial.suggest_float("learning_rate", 3e-5, 5e-4, log=True),
         "n_epochs": trial.suggest_int("n_epochs", 3, 10),
         "clip_range": trial.suggest_float("clip_range", 0.05, 0.25),
         "critic_warmup": trial.suggest_categorical("critic_warmup", [0, 10_000, 20_000, 40_000]),
-        "distill_coef": trial.suggest_float("distill_coef", 0.01, 3.0, log=True),
+        "distill_coef": coef,
         "distill_until": trial.suggest_categorical("distill_until", [50_000, 100_000, 300_000, 1_000_000]),
+        "distill_floor": coef * trial.suggest_float("distill_floor_fraction", 0.0, 1.0),
     }
 
 

@@ -16,9 +16,11 @@ safeguards that let reinforcement learning improve on the clone instead of forge
   updates use a critic fitted on the cloned policy's own rollouts.
 - ``DistillationCallback``: after each rollout and before PPO's update, ``distill_epochs`` passes of
   cross-entropy towards the teacher's action in the learner's own states (the env labels every
-  step, ``vec_env.TrainingEnv(teacher=...)``), weighted by ``distill_coef`` decaying linearly to 0
-  at ``distill_until`` environment steps: kickstarting (Schmitt et al. 2018) with the distillation
-  as an auxiliary phase (as in PPG) on the model's own optimizer, so SB3's ``train`` is used as it is.
+  step, ``vec_env.TrainingEnv(teacher=...)``), weighted by ``distill_coef`` decaying linearly to
+  ``distill_floor`` (default 0) at ``distill_until`` environment steps: kickstarting (Schmitt et al.
+  2018) with the distillation as an auxiliary phase (as in PPG) on the model's own optimizer, so
+  SB3's ``train`` is used as it is. A floor above 0 keeps the learner tied to its teacher for the
+  whole run (a regularised fine-tuning, as the KL-to-prior terms of the literature).
 
 ``uav_marl.learning.train`` runs all of it when ``TrainParams.teacher`` is set.
 """
@@ -236,20 +238,21 @@ class CriticWarmupCallback(BaseCallback):
             p.requires_grad_(True)
 
 
-def distill_weight(coef: float, until: int, env_steps: int) -> float:
-    """The distillation weight at ``env_steps``: ``coef`` decaying linearly to 0 at ``until``."""
-    return float(coef) * max(0.0, 1.0 - env_steps / float(until))
+def distill_weight(coef: float, until: int, env_steps: int, floor: float = 0.0) -> float:
+    """The distillation weight at ``env_steps``: ``coef`` decaying linearly to ``floor`` at
+    ``until``, then ``floor`` (``floor <= coef``)."""
+    return float(floor) + (float(coef) - float(floor)) * max(0.0, 1.0 - env_steps / float(until))
 
 
 class DistillationCallback(BaseCallback):
     """After each rollout (before PPO's update on it): ``epochs`` passes over the rollout buffer
     minimising ``w(t) * CE(teacher action | learner's state)`` with the model's own optimizer and
-    gradient clip, ``w(t) = distill_weight(coef, until, t)``; logs the weight, the cross-entropy and
+    gradient clip, ``w(t) = distill_weight(coef, until, t, floor)``; logs the weight, the cross-entropy and
     the learner's agreement with the teacher (``imitation/*`` in SB3's logger)."""
 
-    def __init__(self, coef: float, until: int, epochs: int, n_uavs: int, batch_size: int):
+    def __init__(self, coef: float, until: int, epochs: int, n_uavs: int, batch_size: int, floor: float = 0.0):
         super().__init__()
-        self.coef, self.until, self.epochs = float(coef), int(until), int(epochs)
+        self.coef, self.until, self.epochs, self.floor = float(coef), int(until), int(epochs), float(floor)
         self.n_uavs, self.batch_size = int(n_uavs), int(batch_size)
 
     def _on_step(self) -> bool:
@@ -257,7 +260,7 @@ class DistillationCallback(BaseCallback):
 
     def _on_rollout_end(self) -> None:
         policy, buffer = self.model.policy, self.model.rollout_buffer
-        weight = distill_weight(self.coef, self.until, self.num_timesteps // self.n_uavs)
+        weight = distill_weight(self.coef, self.until, self.num_timesteps // self.n_uavs, self.floor)
         if not any(p.requires_grad for p in actor_parameters(policy)):
             weight = 0.0  # the critic warm-up holds the actor where it is
         self.logger.record("imitation/distill_weight", weight)

@@ -192,7 +192,7 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         from uav_marl.imitation import DistillationCallback
 
         safeguards.append(DistillationCallback(params.distill_coef, params.distill_until, params.distill_epochs,
-                                               n_uavs, params.batch_size))
+                                               n_uavs, params.batch_size, params.distill_floor))
     callback = CallbackList([ProgressCallback(spec, config, bar), RolloutCurveCallback(spec, config, curve_path),
                              evaluation, CheckpointCallback(spec, config, start_steps), *safeguards, *callbacks])
     # Whole rollouts: SB3 stops after the rollout that reaches the budget; ask for exactly that.

@@ -305,6 +305,12 @@ for _teacher, _suffix in (("acmommt", ""), ("aco", "-aco")):
              sampler="tuning.samplers:sample_kick_params",
              description=f"mappo-bc{_suffix}, then PPO with a critic warm-up and a decaying distillation to "
                          f"{_teacher} (beyond the paper)")
+# The 10^6-step mappo-kick-aco runs collapsed as the distillation weight faded through 0.3 -> 0
+# (``results/kickstart/README.md``): here it decays to a floor of 0.5 at 2x10^5 steps and stays there.
+KICK_FLOOR = {**KICK, "distill_until": 200_000, "distill_floor": 0.5}
+register("mappo-kick-aco-floor", variant_of="mappo-bc-aco", defaults=KICK_FLOOR, timesteps=400_000, cost=4.0,
+         sampler="tuning.samplers:sample_kick_params",
+         description="mappo-kick-aco with the distillation to ACO kept at a floor of 0.5 (beyond the paper)")
 
 
 class PluginError(ImportError):

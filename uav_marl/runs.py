@@ -66,7 +66,9 @@ class TrainParams:
             critic is fitted on the cloned policy's own rollouts before the actor moves.
         distill_coef: weight of the distillation term towards the teacher (cross-entropy to the
             teacher's action in the learner's own states) at the start of reinforcement learning.
-        distill_until: environment steps over which that weight decays linearly to 0.
+        distill_until: environment steps over which that weight decays linearly to ``distill_floor``.
+        distill_floor: the weight from ``distill_until`` on (0: the distillation stops; above 0 the
+            learner stays tied to its teacher for the whole run); at most ``distill_coef``.
         distill_epochs: distillation passes over each rollout.
     """
 
@@ -97,6 +99,7 @@ class TrainParams:
     distill_coef: float = 0.0
     distill_until: int = 200_000
     distill_epochs: int = 1
+    distill_floor: float = 0.0
 
     def __post_init__(self):
         positive = ("learning_rate", "n_envs", "n_steps", "batch_size", "n_epochs", "features_dim",
@@ -121,6 +124,9 @@ class TrainParams:
                 raise ValueError(f"train parameter {name} must be > 0, got {getattr(self, name)!r}")
         if self.critic_warmup < 0 or self.distill_coef < 0:
             raise ValueError("train parameters: critic_warmup and distill_coef must be >= 0")
+        if not 0 <= self.distill_floor <= self.distill_coef:
+            raise ValueError(f"train parameter distill_floor must be in [0, distill_coef = {self.distill_coef!r}], "
+                             f"got {self.distill_floor!r}")
         if self.teacher is not None:
             heuristics = registry.names("heuristic")
             if self.teacher not in heuristics:
