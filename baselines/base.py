@@ -16,8 +16,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from uav_marl.config import ScenarioConfig
+from uav_marl.grid import MOVES, check_team_actions
 from uav_marl.registry import build_dataclass
-from uav_marl.world import MOVES, TeamKnowledge, check_team_actions
+from uav_marl.world import TeamKnowledge
 
 #: Unit direction of each action (stay = 0 vector).
 DIRECTIONS = MOVES / np.maximum(np.linalg.norm(MOVES, axis=1, keepdims=True), 1e-12)

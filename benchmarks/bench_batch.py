@@ -1,11 +1,11 @@
-"""Batched world against sequential Worlds: environment steps per second on the training scenario.
+"""One world of B copies against B one-copy worlds: environment steps per second (training scenario).
 
     python benchmarks/bench_batch.py [--steps 200] [--batches 1 16 64 256]
 
 Each measurement steps ``B`` copies for ``--steps`` steps with random valid actions and builds the
-observations every step (what a policy needs): ``BatchedWorld`` as one array program, against ``B``
-``World`` objects stepped one after the other; env steps/s counts every copy's step. Both run in
-this process, interleaved, best of ``--repeats``; one thread.
+observations every step (what a policy needs): ``World(config, B)`` as one array program, against
+``B`` one-copy worlds (the env's) stepped one after the other; env steps/s counts every copy's
+step. Both run in this process, interleaved, best of ``--repeats``; one thread.
 """
 
 from __future__ import annotations
@@ -16,16 +16,15 @@ import time
 import numpy as np
 
 import uav_marl
-from uav_marl.batch import BatchedWorld
 from uav_marl.threads import limit_threads
-from uav_marl.world import World, first_episode_entropy
+from uav_marl.world import World
 
 
 def sequential(config, batch: int, steps: int) -> float:
     worlds = []
     for s in range(batch):
-        w = World(config)
-        w.reset(np.random.SeedSequence(first_episode_entropy(np.random.default_rng(s))))
+        w = World(config, 1)
+        w.reset([s])
         worlds.append(w)
     rng = np.random.default_rng(0)
     start = time.perf_counter()
@@ -37,7 +36,7 @@ def sequential(config, batch: int, steps: int) -> float:
 
 
 def batched(config, batch: int, steps: int) -> float:
-    bw = BatchedWorld(config, batch)
+    bw = World(config, batch)
     bw.reset(list(range(batch)))
     rng = np.random.default_rng(0)
     start = time.perf_counter()
@@ -55,7 +54,7 @@ def main() -> None:
     args = parser.parse_args()
     limit_threads(1)
     config = uav_marl.get_scenario("train")
-    print("| B | sequential Worlds, env steps/s | BatchedWorld, env steps/s | ratio |\n|---|---|---|---|")
+    print("| B | B one-copy worlds, env steps/s | one world of B copies, env steps/s | ratio |\n|---|---|---|---|")
     for b in args.batches:
         seq = bat = 0.0
         for _ in range(args.repeats):

@@ -1,11 +1,11 @@
-"""BatchedWorld: every copy's episode equals World's for its seed, bit for bit."""
+"""The batch-first world: each copy of a ``World(config, B)`` steps exactly as a world of one copy
+does for its seed (the env's), bit for bit, and copy views read the right copy."""
 
 import numpy as np
 import pytest
 
 import uav_marl
-from uav_marl.batch import BatchedWorld
-from uav_marl.world import World, first_episode_entropy
+from uav_marl.world import COPY_ARRAYS, World, WorldCopy
 
 CASES = [
     uav_marl.get_scenario("train"),
@@ -13,68 +13,97 @@ CASES = [
     uav_marl.ScenarioConfig(width=13, height=8, n_uavs=3, n_targets=4, target_motion="random_waypoint",
                             max_steps=40, p_detect=1.0, p_false_alarm=0.0),
 ]
+VARIANTS = [{"tracking_reward": "shared"}, {"exploration_reward": "refresh"}, {"obs_summary": True}]
 
 
-def batched_and_worlds(config, seeds):
-    """A BatchedWorld and one World per seed, all reset to the episodes of ``seeds``."""
-    batched = BatchedWorld(config, len(seeds))
+def batch_and_singles(config, seeds):
+    """A world of ``len(seeds)`` copies and one single-copy world per seed, all reset."""
+    batched = World(config, len(seeds))
     batched.reset(seeds)
-    worlds = []
+    singles = []
     for s in seeds:
-        w = World(config)
-        w.reset(np.random.SeedSequence(first_episode_entropy(np.random.default_rng(s))))
-        worlds.append(w)
-    return batched, worlds
+        w = World(config, 1)
+        w.reset([s])
+        singles.append(w)
+    return batched, singles
 
 
-@pytest.mark.parametrize("config", CASES, ids=["train", "30x30-nocom", "13x8-waypoint"])
-def test_each_copy_equals_world_for_its_seed(config):
+def assert_copy_equals(batched: World, k: int, single: World) -> None:
+    for name in COPY_ARRAYS:
+        np.testing.assert_array_equal(getattr(batched, name)[k], getattr(single, name)[0], err_msg=name)
+    np.testing.assert_array_equal(batched.target_cells[k], single.target_cells[0])
+    for a, b in zip(batched.reward_parts, single.reward_parts):
+        np.testing.assert_array_equal(a[k], b[0])
+
+
+@pytest.mark.parametrize("config", CASES + [CASES[0].replace(max_steps=30, **v) for v in VARIANTS],
+                         ids=["train", "30x30-nocom", "13x8-waypoint", "shared", "refresh", "summary"])
+def test_each_copy_equals_a_one_copy_world_for_its_seed(config):
     seeds = [3, 11, 5]
-    batched, worlds = batched_and_worlds(config, seeds)
+    batched, singles = batch_and_singles(config, seeds)
     rng = np.random.default_rng(0)
     for _ in range(config.max_steps):
         actions = np.argmax(rng.random((len(seeds), config.n_uavs, 9)) * batched.masks, axis=-1)
         batched.step(actions)
-        obs = batched.observations()
-        for k, w in enumerate(worlds):
-            w.step(actions[k])
-            np.testing.assert_array_equal(w.uav_positions, batched.uav_positions[k])
-            np.testing.assert_array_equal(w.target_positions, batched.target_positions[k])
-            np.testing.assert_array_equal(w.log_odds, batched.log_odds[k])
-            np.testing.assert_array_equal(w.search_status, batched.search_status[k])
-            np.testing.assert_array_equal(w.uav_locations, batched.uav_locations[k])
-            np.testing.assert_array_equal(w.rewards, batched.rewards[k])
-            np.testing.assert_array_equal(w.observations(), obs[k])
-    for k, w in enumerate(worlds):
-        assert batched.metrics(k)["observation_rate"] == w.metrics()["observation_rate"]
-        assert batched.metrics(k)["exploration_rate"] == w.metrics()["exploration_rate"]
-        kb, kw = batched.knowledge(k), w.knowledge()
-        for field in ("observations", "action_masks", "own_cells", "neighbours", "probability", "search_status"):
+        obs, states = batched.observations(), batched.agent_states()
+        for k, w in enumerate(singles):
+            w.step(actions[k : k + 1])
+            assert_copy_equals(batched, k, w)
+            np.testing.assert_array_equal(w.observations()[0], obs[k])
+            np.testing.assert_array_equal(w.agent_states()[0], states[k])
+    for k, w in enumerate(singles):
+        for key, value in batched.metrics(k).items():
+            np.testing.assert_array_equal(value, w.metrics(0)[key], err_msg=key)
+        kb, kw = batched.knowledge(k), w.knowledge(0)
+        for field in ("observations", "action_masks", "own_cells", "neighbours", "probability", "search_status",
+                      "uav_locations"):
             np.testing.assert_array_equal(getattr(kb, field), getattr(kw, field))
+
+
+def test_the_env_is_copy_zero_of_a_one_copy_world():
+    config = CASES[0].replace(max_steps=20)
+    env = uav_marl.parallel_env(config)
+    env.reset(seed=7)
+    world = World(config, 2)
+    world.reset([1, 7])
+    assert isinstance(env.world, WorldCopy) and env.world.parent.batch == 1
+    rng = np.random.default_rng(1)
+    for _ in range(config.max_steps):
+        actions = np.argmax(rng.random((config.n_uavs, 9)) * env.world.masks, axis=-1)
+        rewards = env.step_team(actions)
+        world.step(np.stack([np.zeros_like(actions), actions]))
+        view = world.copy(1)
+        np.testing.assert_array_equal(rewards, view.rewards)
+        np.testing.assert_array_equal(env.state(), view.global_state())
+        np.testing.assert_array_equal(env.knowledge().probability, view.knowledge().probability)
+        for name in COPY_ARRAYS:
+            np.testing.assert_array_equal(getattr(env.world, name), getattr(view, name), err_msg=name)
+    for key, value in env.metrics().items():
+        np.testing.assert_array_equal(value, view.metrics()[key], err_msg=key)
+
+
+def test_a_copy_view_follows_its_world():
+    config = uav_marl.ScenarioConfig(width=6, height=4, n_uavs=2, n_targets=1, max_steps=5)
+    world = World(config, 2)
+    world.reset([0, 1])
+    view = world.copy(1)
+    before = view.t
+    world.step(np.zeros((2, 2), dtype=np.int64))
+    assert view.t == before + 1 and view.uav_positions.shape == (2, 2)
+    np.testing.assert_array_equal(view.log_odds, world.log_odds[1])
+    with pytest.raises(AttributeError, match="no attribute 'nonsense'"):
+        view.nonsense  # noqa: B018
+    with pytest.raises(IndexError, match="copy must be in 0..1"):
+        world.copy(2)
 
 
 def test_reset_options_and_bad_batch():
     config = uav_marl.ScenarioConfig(width=6, height=4, n_uavs=2, n_targets=1)
-    batched = BatchedWorld(config, 2)
-    batched.reset([0, 1], options={"uav_positions": [[1, 1], [1, 1]]})
-    assert batched.uav_positions.tolist() == [[[1, 1], [1, 1]]] * 2
+    world = World(config, 2)
+    world.reset([0, 1], options={"uav_positions": [[1, 1], [1, 1]]})
+    assert world.uav_positions.tolist() == [[[1, 1], [1, 1]]] * 2
     with pytest.raises(ValueError, match="needs 2 seeds"):
-        batched.reset([0])
-    with pytest.raises(ValueError, match="batch must be >= 1"):
-        BatchedWorld(config, 0)
-
-
-@pytest.mark.parametrize("variant", [{"tracking_reward": "shared"}, {"exploration_reward": "refresh"},
-                                     {"obs_summary": True}])
-def test_variants_batched_equal_world(variant):
-    config = uav_marl.get_scenario("train").replace(max_steps=30, **variant)
-    batched, worlds = batched_and_worlds(config, [1, 2])
-    rng = np.random.default_rng(0)
-    for _ in range(config.max_steps):
-        actions = np.argmax(rng.random((2, config.n_uavs, 9)) * batched.masks, axis=-1)
-        batched.step(actions)
-        obs = batched.observations()
-        for k, w in enumerate(worlds):
-            w.step(actions[k])
-            np.testing.assert_array_equal(w.rewards, batched.rewards[k])
-            np.testing.assert_allclose(w.observations(), obs[k], rtol=1e-6)
+        world.reset([0])
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="batch must be an integer >= 1"):
+            World(config, bad)

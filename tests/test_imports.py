@@ -14,11 +14,11 @@ LAYERS = {
     "uav_marl.config": 1,
     "uav_marl.registry": 2,
     "uav_marl.belief": 3, "uav_marl.rewards": 3, "uav_marl.metrics": 3,
-    "uav_marl.world": 4,
+    "uav_marl.grid": 3.5, "uav_marl.world": 4,
     "uav_marl.render": 5,
     "uav_marl.env": 6, "uav_marl.uav_search_track_v0": 6.5,
     "uav_marl": 7,  # the package: re-exports config, belief, env
-    "uav_marl.batch": 7.5, "uav_marl.rollout": 8, "uav_marl.vec_env": 8, "uav_marl.policies": 8,
+    "uav_marl.rollout": 8, "uav_marl.vec_env": 8, "uav_marl.policies": 8,
     "baselines.base": 8, "baselines.perception": 8.5, "baselines.acmommt": 9, "baselines.aco": 9.5,
     "baselines.lawnmower": 9.5, "baselines.greedy": 9.5, "baselines": 10,
     "uav_marl.harness": 10.6, "uav_marl.store": 10.7, "uav_marl.stats": 10.8, "uav_marl.plots": 10.8,
@@ -77,3 +77,21 @@ def test_no_module_imports_another_modules_private_names(name, path):
             wrong += [f"{node.module}.{a.name}" for a in node.names if a.name.startswith("_")
                       and not a.name.startswith("__")]
     assert not wrong, f"{name} imports private names {wrong}"
+
+
+#: Private names of other objects a module may read: the standard library's documented ones.
+PRIVATE_ALLOWED = {"os._exit"}
+
+
+@pytest.mark.parametrize("name,path", list(modules()), ids=[n for n, _ in modules()])
+def test_no_module_reads_another_objects_private_attributes(name, path):
+    """``obj._x`` on anything but ``self`` / ``cls`` / ``super()`` (a subclass overriding its base's
+    hook, as SB3 policies do) reads another object's internals (as
+    ``BatchedWorld`` once read ``World``'s tables, and the heartbeat Optuna's ``_trial_id``)."""
+    wrong = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+            owner = node.value.id if isinstance(node.value, ast.Name) else ast.unparse(node.value)
+            if owner not in ("self", "cls", "super()") and f"{owner}.{node.attr}" not in PRIVATE_ALLOWED:
+                wrong.append(f"line {node.lineno}: {owner}.{node.attr}")
+    assert not wrong, f"{name} reads private attributes of other objects: {wrong}"

@@ -93,7 +93,7 @@ def test_truncation_bootstraps_the_value():
 
 
 def test_masked_actions_never_sampled():
-    from uav_marl.world import N_ACTIONS
+    from uav_marl.grid import N_ACTIONS
 
     params = TrainParams(**TINY)
     venv = make_training_env(SMALL, "ippo", params)
@@ -120,7 +120,7 @@ def test_masked_actions_never_sampled():
 
 @pytest.mark.parametrize("algo", ["ippo", "rmappo"])
 def test_the_mask_is_read_from_the_observation_each_distribution_is_made_from(algo):
-    from uav_marl.world import N_ACTIONS
+    from uav_marl.grid import N_ACTIONS
 
     params = TrainParams(**TINY)
     venv = make_training_env(SMALL, algo, params)

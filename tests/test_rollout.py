@@ -6,10 +6,11 @@ import pytest
 import torch
 
 from uav_marl import ScenarioConfig, registry
+from uav_marl.env import UavSearchTrackEnv
 from uav_marl.evaluation import EpisodeTask, make_predictor, read_rows, run_tasks, summarize
 from uav_marl.learning import TrainParams, build_model, make_training_env, policy_predictor
 from uav_marl.paths import shipped_models
-from uav_marl.rollout import colocated_rank, run_episodes, select_actions
+from uav_marl.rollout import EpisodeStats, colocated_rank, controller_seed, is_policy, run_episodes, select_actions
 
 TINY = dict(n_envs=2, n_steps=8, batch_size=16, n_epochs=1, features_dim=16, channels=4, hidden=8, lstm_hidden=8)
 CONFIG = ScenarioConfig(width=12, height=10, n_uavs=3, n_targets=4, max_steps=25)
@@ -47,12 +48,38 @@ def test_lockstep_under_argmax_and_the_spread_answer(policy):
     for mode in ("argmax", "spread", "sample"):
         cells: list = []
         run_episodes(policy, CONFIG, [3], policy.method, mode, options=start,
-                     on_step=lambda k, env, cells=cells: cells.append(env.world.uav_positions.copy()))
+                     on_step=lambda k, world, cells=cells: cells.append(world.uav_positions.copy()))
         tracks[mode] = np.array(cells)
     glued = (tracks["argmax"][:, 0] == tracks["argmax"][:, 1]).all(axis=1)
     assert glued.all()
     assert (tracks["spread"][1, 0] != tracks["spread"][1, 1]).any()
     assert not ((tracks["sample"][:, 0] == tracks["sample"][:, 1]).all(axis=1)).all()
+
+
+def env_episodes(predictor, config, seeds, method, mode="native"):
+    """The episodes of ``seeds`` played by hand through the PettingZoo env (an independent loop:
+    ``reset(seed=...)``, ``step_team``), scored like the rollout scores them."""
+    rows = []
+    for seed in seeds:
+        env = UavSearchTrackEnv(config)
+        env.reset(seed=seed)
+        n, policy = config.n_uavs, is_policy(predictor)
+        rng = np.random.default_rng(controller_seed(method, seed))
+        state = predictor.initial_state(n) if policy else None
+        if not policy:
+            predictor.reset(config, seed=controller_seed(method, seed))
+        stats, start = EpisodeStats(config, np.zeros(n)), np.ones(n, dtype=bool)
+        while env.agents:
+            if policy:
+                probs, state = predictor.action_probabilities(env.world.observations(), env.world.masks, state, start)
+                actions = select_actions(probs, env.world.masks, mode, rng, env.world.uav_positions)
+            else:
+                actions, state = predictor.predict(env.knowledge(), state=state, episode_start=start)
+            start[:] = False
+            rewards = env.step_team(np.asarray(actions))
+            stats.update(env.uav_positions, env.target_cells, rewards)
+        rows.append(stats.result(env.metrics(), env.t))
+    return rows
 
 
 def _same(rows_a, rows_b):
@@ -62,12 +89,12 @@ def _same(rows_a, rows_b):
 
 
 def test_batched_episodes_equal_one_by_one(policy):
-    """Lockstep episodes in one BatchedWorld = one at a time = through the PettingZoo env."""
+    """Lockstep episodes in one World = one at a time = played by hand through the PettingZoo env."""
     seeds = [11, 12, 13, 14, 15]
     for mode in ("argmax", "sample", "spread"):
         together = run_episodes(policy, CONFIG, seeds, policy.method, mode, batch=5)
         alone = [run_episodes(policy, CONFIG, [s], policy.method, mode, batch=1)[0] for s in seeds]
-        through_env = run_episodes(policy, CONFIG, seeds, policy.method, mode, on_step=lambda k, env: None)
+        through_env = env_episodes(policy, CONFIG, seeds, policy.method, mode)
         _same(together, alone)
         _same(together, through_env)
 
@@ -76,7 +103,7 @@ def test_batched_episodes_equal_one_by_one(policy):
 def test_batched_heuristic_episodes_equal_the_env_path(method):
     seeds = [21, 22, 23]
     together = run_episodes(make_predictor(method), CONFIG, seeds, method, batch=3)
-    through_env = run_episodes(make_predictor(method), CONFIG, seeds, method, on_step=lambda k, env: None)
+    through_env = env_episodes(make_predictor(method), CONFIG, seeds, method)
     _same(together, through_env)
 
 

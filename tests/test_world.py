@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import uav_marl
-from uav_marl.world import MOVES, disc_offsets
+from uav_marl.grid import MOVES, disc_offsets
 
 
 def rollout(env, seed, steps=None, rng_seed=0):
@@ -293,7 +293,7 @@ def test_refresh_exploration_reward_pays_for_stale_cells():
 
 
 def test_observation_summary_channels_are_block_means_of_the_whole_maps():
-    from uav_marl.world import block_means
+    from uav_marl.grid import block_means
 
     env = uav_marl.parallel_env(width=21, height=14, n_uavs=2, n_targets=3, obs_summary=True)
     obs, _ = env.reset(seed=1)

@@ -2,8 +2,11 @@
 
 Every map is an array ``(n_uavs, width, height)`` indexed ``[uav, x, y]``; ``adjacency`` is a bool
 ``(n_uavs, n_uavs)`` array, ``adjacency[i, j]`` true iff ``j`` is in ``N_i,t`` (true diagonal).
-Every function also takes a leading batch dimension (``(B, n_uavs, ...)``, many worlds at once,
-``uav_marl.batch.BatchedWorld``) and gives each copy what it gives that copy alone.
+Every function also takes a leading batch dimension (``(B, n_uavs, ...)``, the copies of one
+``uav_marl.world.World``) and gives each copy what it gives that copy alone. Where ``adjacency`` is
+asked for, a ``Neighbourhood`` of it may be passed instead: what the fusion derives from the
+adjacency (weights, neighbour table, two-hop sets), computed once and reused while the adjacency
+does not change (the world does so between steps).
 
 No Python loop over UAVs, pairs or cells. Weighted sums over neighbours (15)-(16) are one dense
 ``(n, n) @ (n, cells)`` product each (BLAS; memory-bound at these sizes, measured in
@@ -30,13 +33,52 @@ def _check_adjacency(adjacency: np.ndarray) -> np.ndarray:
     return adjacency
 
 
+class Neighbourhood:
+    """One (checked) adjacency and what eqs. (17), (20) and (22) derive from it, each computed on
+    first use: ``weights`` (``fusion_weights``), ``table`` (``neighbour_table``) and ``two_hop``."""
+
+    def __init__(self, adjacency: np.ndarray):
+        self.adjacency = _check_adjacency(adjacency)
+        self._weights = self._table = self._two_hop = None
+
+    @property
+    def weights(self) -> np.ndarray:
+        if self._weights is None:
+            self._weights = _fusion_weights(self.adjacency)
+        return self._weights
+
+    @property
+    def table(self) -> np.ndarray:
+        if self._table is None:
+            self._table = _neighbour_table(self.adjacency)
+        return self._table
+
+    @property
+    def two_hop(self) -> np.ndarray:
+        if self._two_hop is None:
+            a = self.adjacency.astype(np.int32)
+            self._two_hop = (a @ a) > 0
+        return self._two_hop
+
+    def same(self, adjacency: np.ndarray) -> bool:
+        """Whether ``adjacency`` equals this one (then this neighbourhood serves it)."""
+        return adjacency.shape == self.adjacency.shape and np.array_equal(adjacency, self.adjacency)
+
+
+def _neighbourhood(adjacency) -> Neighbourhood:
+    return adjacency if isinstance(adjacency, Neighbourhood) else Neighbourhood(adjacency)
+
+
 def neighbour_table(adjacency: np.ndarray) -> np.ndarray:
     """``(n_uavs, max_degree)`` indices of each UAV's neighbours, padded with the UAV itself.
 
     Padding with ``i`` leaves a maximum over ``N_i`` unchanged, so ``maps[table].max(axis=1)`` is
     the neighbour max at cost ``n_uavs x max_degree x cells``.
     """
-    adjacency = _check_adjacency(adjacency)
+    return _neighbourhood(adjacency).table
+
+
+def _neighbour_table(adjacency: np.ndarray) -> np.ndarray:
     n = adjacency.shape[-1]
     index = np.arange(n)
     key = np.where(adjacency, index, n + index)  # neighbours first, in index order
@@ -80,7 +122,10 @@ def _increment_table(p_detect: float, p_false_alarm: float) -> np.ndarray:
 
 def fusion_weights(adjacency: np.ndarray) -> np.ndarray:
     """Eq. (17): ``w_ij = 1 - (d_i - 1)/N_U`` on the diagonal, ``1/N_U`` for other neighbours."""
-    adjacency = _check_adjacency(adjacency)
+    return _neighbourhood(adjacency).weights
+
+
+def _fusion_weights(adjacency: np.ndarray) -> np.ndarray:
     n = adjacency.shape[-1]
     weights = adjacency / float(n)
     degree = adjacency.sum(axis=-1)
@@ -95,12 +140,12 @@ def fuse_log_odds(
 
     Not clipped (the environment clips the fused map to ``+-Q_MAX``).
     """
-    adjacency = _check_adjacency(adjacency)
-    lead = adjacency.shape[:-1]  # (..., n)
+    hood = _neighbourhood(adjacency)
+    lead = hood.adjacency.shape[:-1]  # (..., n)
     flat_q = np.asarray(log_odds, dtype=np.float64).reshape(*lead, -1)
     flat_increments = np.asarray(increments, dtype=np.float64).reshape(*lead, -1)
-    pre_fusion = decay * flat_q + adjacency.astype(np.float64) @ flat_increments
-    return (fusion_weights(adjacency) @ pre_fusion).reshape(np.shape(log_odds))
+    pre_fusion = decay * flat_q + hood.adjacency.astype(np.float64) @ flat_increments
+    return (hood.weights @ pre_fusion).reshape(np.shape(log_odds))
 
 
 def fuse_search_status(
@@ -108,9 +153,11 @@ def fuse_search_status(
 ) -> np.ndarray:
     """Eqs. (19)-(20): ``E_i = t`` on ``S_i,t``, then element-wise max over ``N_i,t``."""
     own = np.where(sensed, np.asarray(t, dtype=search_status.dtype), search_status)
-    table = neighbour_table(adjacency)
+    table = _neighbourhood(adjacency).table
     if table.ndim == 2:
         return own[table].max(axis=1)
+    if len(table) == 1:  # a batch of one: the unbatched gather, faster
+        return own[0][table[0]].max(axis=1)[None]
     batch = np.arange(len(table))[:, None]
     fused = own[batch, table[..., 0]]
     for d in range(1, table.shape[-1]):  # the max over at most max_degree neighbours, one at a time
@@ -126,11 +173,9 @@ def fuse_uav_locations(
     The max over neighbours of neighbour sets is the two-hop neighbourhood: ``L_i`` marks every UAV
     ``k`` with ``(A @ A)[i, k] > 0``. Returns float32 ``(n_uavs, *shape)``.
     """
-    adjacency = _check_adjacency(adjacency)
-    a = adjacency.astype(np.int32)
-    two_hop = (a @ a) > 0
+    two_hop = _neighbourhood(adjacency).two_hop
     positions = np.asarray(uav_positions)
-    locations = np.zeros((*adjacency.shape[:-1], *shape), dtype=np.float32)
+    locations = np.zeros((*two_hop.shape[:-1], *shape), dtype=np.float32)
     if two_hop.ndim == 2:
         i_idx, k_idx = np.nonzero(two_hop)
         locations[i_idx, positions[k_idx, 0], positions[k_idx, 1]] = 1.0

@@ -91,13 +91,12 @@ def _render(args) -> None:
     caption = "   ".join(filter(None, (args.policy, model and f"model {model}", f"seed {args.seed}",
                                      task.mode if task.mode != "native" else None)))
 
-    def grab(_, env):
-        env.render_caption = caption
-        frames.append(gif_frame(env.render()))  # palette frames: a third of the memory of RGB ones
+    def grab(_, frame):
+        frames.append(gif_frame(frame))  # palette frames: a third of the memory of RGB ones
         bar.update()
 
     (result,) = run_episodes(predictor, config, [args.seed], method=args.policy, action_mode=task.mode,
-                             steps=steps, on_step=grab, render_mode="rgb_array", render_agent=args.agent)
+                             steps=steps, on_frame=grab, render_agent=args.agent, render_caption=caption)
     bar.close()
     path = save_gif(frames, args.out, fps=args.fps)
     print(f"wrote {path} ({len(frames)} frames): observation rate {result['observation_rate']:.4f}, "

@@ -1,4 +1,5 @@
-"""PettingZoo layer over ``uav_marl.world.World``.
+"""PettingZoo layer over ``uav_marl.world.World``: the env holds a world of one copy and reads
+copy 0 (``env.world`` is that copy, a ``WorldCopy``).
 
 ``parallel_env`` is the native form; ``env`` is the AEC form through PettingZoo's conversion.
 """
@@ -14,7 +15,8 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from uav_marl.belief import probability_from_log_odds
 from uav_marl.config import ScenarioConfig, make_config
-from uav_marl.world import N_ACTIONS, TeamKnowledge, World, first_episode_entropy, observation_channels
+from uav_marl.grid import N_ACTIONS, observation_channels
+from uav_marl.world import TeamKnowledge, World, first_episode_entropy
 
 RENDER_MODES = ("human", "rgb_array")
 
@@ -71,7 +73,9 @@ class UavSearchTrackEnv(ParallelEnv):
         self.action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
         self.state_space = spaces.Box(0.0, 1.0, self._layout((3, c.width, c.height)), dtype=np.float32)
         self.agent_state_space = spaces.Box(0.0, 1.0, self._layout((4, c.width, c.height)), dtype=np.float32)
-        self.world = World(c)
+        self._world = World(c, batch=1)
+        #: The env's episode: copy 0 of its one-copy world (arrays without the copy axis).
+        self.world = self._world.copy(0)
         self._seed_rng: np.random.Generator | None = None
         self.agents: list[str] = []
         self._renderer = None
@@ -91,7 +95,7 @@ class UavSearchTrackEnv(ParallelEnv):
             self._seed_rng = np.random.default_rng()
         # Each reset draws its episode's entropy from the seeded stream: reset(seed=s) fixes the
         # episode and every later reset() without a seed.
-        self.world.reset(np.random.SeedSequence(first_episode_entropy(self._seed_rng)), options)
+        self._world.reset([np.random.SeedSequence(first_episode_entropy(self._seed_rng))], options)
         self.agents = self.possible_agents[:]
         return self._observations(), self._infos()
 
@@ -113,11 +117,11 @@ class UavSearchTrackEnv(ParallelEnv):
             if value != action or not 0 <= value < N_ACTIONS:
                 raise ValueError(f"action of {agent} must be an integer in 0..8, got {action!r}")
             act[self.agent_name_mapping[agent]] = value
-        self.world.step(act)
+        self._world.step(act[None])
         observations = self._observations()
-        rewards = dict(zip(self.agents, self.world.rewards.tolist()))
+        rewards = dict(zip(self.agents, self._world.rewards[0].tolist()))
         terminations = dict.fromkeys(self.agents, False)
-        done = self.world.t >= self.config.max_steps
+        done = self._world.t >= self.config.max_steps
         truncations = dict.fromkeys(self.agents, done)
         infos = self._infos()
         if done:
@@ -140,7 +144,7 @@ class UavSearchTrackEnv(ParallelEnv):
                              f"got {act.dtype} {act.shape}")
         if act.size and (act.min() < 0 or act.max() >= N_ACTIONS):
             raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {act.tolist()}")
-        self.world.step(act.astype(np.int64, copy=False))
+        self._world.step(act.astype(np.int64, copy=False)[None])
         if self.world.t >= self.config.max_steps:
             self.agents = []
         if self.render_mode == "human":
@@ -155,15 +159,15 @@ class UavSearchTrackEnv(ParallelEnv):
         return np.ascontiguousarray(np.moveaxis(array, -3, -1)) if self.channels_last else array
 
     def _observations(self) -> dict[str, Any]:
-        obs = self._to_layout(self.world.observations())
+        obs = self._to_layout(self._world.observations()[0])
         if self.mask_in_observation:
-            masks = self.world.masks
+            masks = self._world.masks[0]
             return {a: {"observation": obs[i], "action_mask": masks[i].copy()}
                     for i, a in enumerate(self.possible_agents)}
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}
 
     def _infos(self) -> dict[str, dict]:
-        masks = self.world.masks
+        masks = self._world.masks[0]
         return {a: {"action_mask": masks[i].copy()} for i, a in enumerate(self.possible_agents)}
 
     def _require_reset(self, what: str) -> None:
@@ -235,8 +239,8 @@ class UavSearchTrackEnv(ParallelEnv):
         from uav_marl.render import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(self)
-        frame = self._renderer.draw()
+            self._renderer = Renderer(self.world, self.render_agent, fps=self.metadata["render_fps"])
+        frame = self._renderer.draw(self.render_caption)
         if self.render_mode == "rgb_array":
             return frame
         self._renderer.show()

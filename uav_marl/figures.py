@@ -30,11 +30,11 @@ def fig5_snapshots(method: str, seed: int, model: str | None = None, action_mode
     task = EpisodeTask(method, "train", get_scenario("train").n_uavs, seed, model=model, action_mode=action_mode)
     shots: dict[int, dict] = {}
 
-    def grab(_, env):
-        if env.t in steps:
-            prob, status = team_maps(env.world)
-            shots[env.t] = {"probability": prob, "search_status": status, "uavs": env.world.uav_positions.copy(),
-                            "targets": env.world.target_cells.copy(), **env.metrics()}
+    def grab(_, world):
+        if world.t in steps:
+            prob, status = team_maps(world)
+            shots[world.t] = {"probability": prob, "search_status": status, "uavs": world.uav_positions.copy(),
+                              "targets": world.target_cells.copy(), **world.metrics()}
 
     (result,) = run_episodes(cached_predictor(method, None, model), task.config(), [seed], method=method,
                              action_mode=task.mode, on_step=grab)

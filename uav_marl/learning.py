@@ -25,6 +25,7 @@ from typing import Any, Sequence
 from uav_marl import registry
 from uav_marl.config import SCENARIOS, ScenarioConfig
 from uav_marl.errors import UsageError
+from uav_marl.grid import observation_channels
 from uav_marl.paths import models_dir
 from uav_marl.rollout import ACTION_MODES
 from uav_marl.runs import (  # noqa: F401  (re-exported: the run's parameters and files live in uav_marl.runs)
@@ -49,7 +50,6 @@ from uav_marl.runs import (  # noqa: F401  (re-exported: the run's parameters an
     write_json,
 )
 from uav_marl.threads import limit_threads
-from uav_marl.world import observation_channels
 
 
 def build_model(algo: str, venv, params: TrainParams, seed: int | None = None, verbose: int = 0,

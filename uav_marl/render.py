@@ -27,12 +27,16 @@ def team_maps(world, agent: int | None = None) -> tuple[np.ndarray, np.ndarray]:
 
 
 class Renderer:
-    def __init__(self, env):
+    """Frames of one episode: ``world`` is a ``uav_marl.world.WorldCopy`` (the env's, or copy ``k``
+    of the rollout's world); ``render_agent`` ``"uav_k"`` draws that UAV's own maps."""
+
+    def __init__(self, world, render_agent: str | None = None, fps: int = 5):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
-        self.env = env
-        c = env.config
+        self.world, self.render_agent, self.fps = world, render_agent, fps
+        self.agent = None if render_agent is None else int(render_agent.rsplit("_", 1)[1])
+        c = world.config
         from matplotlib.lines import Line2D
 
         self.figure = Figure(figsize=(9.6, 4.9), dpi=80)
@@ -59,45 +63,41 @@ class Renderer:
         handles = [Line2D([], [], marker="^", color="w", mec="k", ls="", ms=7, label="UAV"),
                    Line2D([], [], marker="x", color="r", mew=2, ls="", ms=7, label="target"),
                    Line2D([], [], color="0.55", lw=1.2, label="sensing disc")]
-        if env.render_agent is not None:
+        if render_agent is not None:
             handles.insert(1, Line2D([], [], marker="^", color="c", mec="k", ls="", ms=9,
-                                     label=f"{env.render_agent} (its maps)"))
+                                     label=f"{render_agent} (its maps)"))
         self.figure.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False,
                            facecolor="0.5")
         self.figure.subplots_adjust(bottom=0.2, top=0.86, left=0.07, right=0.95)
 
-    def _maps(self) -> tuple[np.ndarray, np.ndarray]:
-        agent = self.env.render_agent
-        return team_maps(self.env.world, None if agent is None else self.env.agent_name_mapping[agent])
-
-    def draw(self) -> np.ndarray:
+    def draw(self, caption: str | None = None) -> np.ndarray:
+        """The frame of the world's current step (RGB ``uint8``); ``caption`` a line above it."""
         from matplotlib.patches import Circle
 
-        env, world = self.env, self.env.world
+        world, agent, c = self.world, self.agent, self.world.config
         for artist in self._artists:
             artist.remove()
         self._artists = []
-        prob, status = self._maps()
+        prob, status = team_maps(world, agent)
         # Maps are indexed [x, y]; imshow wants [row = y, col = x].
         self.images[0].set_data(prob.T)
         self.images[1].set_data(status.T)
         uavs, targets = world.uav_positions, world.target_cells
-        agent = None if env.render_agent is None else env.agent_name_mapping[env.render_agent]
         for ax in self.axes:
             self._artists += ax.plot(uavs[:, 0], uavs[:, 1], "w^", ms=7, mec="k")
             if agent is not None:
                 self._artists += ax.plot(uavs[agent, 0], uavs[agent, 1], "c^", ms=9, mec="k")
             self._artists += ax.plot(targets[:, 0], targets[:, 1], "rx", ms=7, mew=2)
             for x, y in uavs:
-                circle = Circle((x, y), env.config.sensing_radius, fill=False, ec="w", lw=0.6, alpha=0.7)
+                circle = Circle((x, y), c.sensing_radius, fill=False, ec="w", lw=0.6, alpha=0.7)
                 ax.add_patch(circle)
                 self._artists.append(circle)
-        m = env.metrics()
-        view = env.render_agent or "team view"
-        caption = f"{env.render_caption}\n" if getattr(env, "render_caption", None) else ""
+        m = world.metrics()
+        view = self.render_agent or "team view"
+        caption = f"{caption}\n" if caption else ""
         self._artists.append(
             self.figure.suptitle(
-                f"{caption}step {world.t}/{env.config.max_steps}   observation rate {m['observation_rate']:.3f}"
+                f"{caption}step {world.t}/{c.max_steps}   observation rate {m['observation_rate']:.3f}"
                 f"   exploration rate {m['exploration_rate']:.3f}   [{view}]",
                 fontsize=9,
             )
@@ -117,7 +117,7 @@ class Renderer:
             self._window = plt.figure("uav-marl")
         self._window.clf()
         self._window.figimage(np.asarray(self.canvas.buffer_rgba()))
-        plt.pause(1.0 / self.env.metadata["render_fps"])
+        plt.pause(1.0 / self.fps)
 
     def close(self) -> None:
         if self._window is not None:

@@ -20,7 +20,9 @@ forward pass per step, and each episode's results equal its one-by-one run:
   UAV count.
 
 Heuristics decide by their own rule (mode ``native``). Episodes are identified by their seed:
-``World`` is reset from ``episode_seed_sequence(seed)`` exactly as ``env.reset(seed=seed)`` does.
+copy ``b`` of the ``World`` is reset from ``episode_seed_sequence(seed)`` exactly as
+``env.reset(seed=seed)`` does, so an episode is the same alone, in any batch and through the env.
+Rendering and per-step hooks are options of the one loop (``run_episodes``).
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from uav_marl.config import ScenarioConfig
-from uav_marl.env import UavSearchTrackEnv
-from uav_marl.world import check_team_actions, pairwise_distance
+from uav_marl.grid import check_team_actions, pairwise_distance
+from uav_marl.world import World, WorldCopy
 
 ACTION_MODES = ("argmax", "sample", "spread")
 #: The mode recorded for heuristics: they decide by their own rule.
@@ -142,24 +144,29 @@ def run_episodes(
     action_mode: str = NATIVE_MODE,
     batch: int = DEFAULT_BATCH,
     steps: int | None = None,
-    on_step: Callable[[int, UavSearchTrackEnv], None] | None = None,
-    render_mode: str | None = None,
-    render_agent: str | None = None,
+    on_step: Callable[[int, WorldCopy], None] | None = None,
     options: dict | None = None,
-    on_batch_step: Callable[[Any, np.ndarray, np.ndarray], None] | None = None,
+    on_batch_step: Callable[[World, np.ndarray, np.ndarray], None] | None = None,
+    on_frame: Callable[[int, np.ndarray], None] | None = None,
+    render_agent: str | None = None,
+    render_caption: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run the episodes of ``seeds`` with ``predictor``; one result dict per seed, in order.
 
-    Up to ``batch`` episodes step together as one ``BatchedWorld``: a policy predictor answers all
-    their UAVs in one forward pass; a team predictor decides copy by copy (a deep copy of it per
-    episode, each reset with that episode's seed). ``steps`` stops early
-    (default: the whole episode); ``options`` go to every episode's reset (fixed initial
-    positions, Gymnasium's convention). With ``on_step(k, env)`` (called after reset and after
-    every step of episode ``k``) or a ``render_mode``, episodes run through the PettingZoo env one
-    by one instead; both paths give the same episodes (tested). ``on_batch_step(world, obs, actions)``
-    is called on the batched path before every step, with the ``BatchedWorld``, its observations
-    ``(B, n, C, L_o, L_o)`` and the actions ``(B, n)`` about to be taken (e.g. recording
-    demonstrations, ``uav_marl.imitation``).
+    Up to ``batch`` episodes step together as the copies of one ``World``: a policy predictor
+    answers all their UAVs in one forward pass; a team predictor decides copy by copy (a deep copy
+    of it per episode, each reset with that episode's seed). ``steps`` stops early (default: the
+    whole episode); ``options`` go to every episode's reset (fixed initial positions, Gymnasium's
+    convention). Hooks, all on this one loop:
+
+    - ``on_step(k, copy)``: after the reset and after every step of episode ``k`` (its index in
+      ``seeds``), with its ``WorldCopy`` (positions, maps, ``metrics()``, ``knowledge()``, ...);
+    - ``on_batch_step(world, obs, actions)``: before every step, with the ``World``, its
+      observations ``(B, n, C, L_o, L_o)`` and the actions ``(B, n)`` about to be taken (e.g.
+      recording demonstrations, ``uav_marl.imitation``);
+    - ``on_frame(k, frame)``: the rendered RGB frame of episode ``k`` after its reset and every
+      step (``uav_marl.render.Renderer`` on its copy; ``render_agent`` ``"uav_i"`` draws that UAV's
+      own maps, ``render_caption`` a line above the frame).
     """
     seeds = [int(s) for s in seeds]
     policy = is_policy(predictor)
@@ -170,17 +177,44 @@ def run_episodes(
                          f"got {action_mode!r}")
     if batch < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")
+    if render_agent is not None and render_agent not in {f"uav_{i}" for i in range(config.n_uavs)}:
+        raise ValueError(f"render_agent must be one of uav_0..uav_{config.n_uavs - 1} or None, got {render_agent!r}")
     horizon = config.max_steps if steps is None else max(0, min(int(steps), config.max_steps))
+    hooks = _Hooks(on_step, on_batch_step, on_frame, render_agent, render_caption)
     results: list[dict[str, Any]] = []
-    if on_step is not None or render_mode is not None:
-        for k, seed in enumerate(seeds):
-            env = UavSearchTrackEnv(config, render_mode=render_mode, render_agent=render_agent)
-            results.append(_env_episode(predictor, env, seed, method, action_mode, horizon, k, on_step, options))
-        return results
     for first in range(0, len(seeds), batch):
         chunk = seeds[first : first + batch]
-        results += _batched_episodes(predictor, config, chunk, method, action_mode, horizon, options, on_batch_step)
+        results += _batched_episodes(predictor, config, chunk, method, action_mode, horizon, options, hooks, first)
     return results
+
+
+@dataclass
+class _Hooks:
+    """The per-step hooks of one ``run_episodes`` call (``None``: not asked for)."""
+
+    on_step: Callable | None
+    on_batch_step: Callable | None
+    on_frame: Callable | None
+    render_agent: str | None
+    render_caption: str | None
+    renderers: list = field(default_factory=list)
+
+    def after_step(self, world: World, first: int) -> None:
+        """``on_step`` and ``on_frame`` for every copy of ``world`` (episodes ``first + b``)."""
+        if self.on_step is None and self.on_frame is None:
+            return
+        if self.on_frame is not None and not self.renderers:
+            from uav_marl.render import Renderer
+
+            self.renderers = [Renderer(world.copy(b), self.render_agent) for b in range(world.batch)]
+        for b in range(world.batch):
+            if self.on_step is not None:
+                self.on_step(first + b, world.copy(b))
+            if self.on_frame is not None:
+                self.on_frame(first + b, self.renderers[b].draw(self.render_caption))
+
+    def close(self) -> None:
+        self.renderers = []
 
 
 def _team_predictors(predictor, n: int) -> list:
@@ -192,10 +226,9 @@ def _team_predictors(predictor, n: int) -> list:
 
 
 def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], method: str, mode: str, horizon: int,
-                      options, on_batch_step=None) -> list[dict[str, Any]]:
-    from uav_marl.batch import BatchedWorld
-
-    world = BatchedWorld(config, len(seeds))
+                      options, hooks: _Hooks, first: int) -> list[dict[str, Any]]:
+    """The one episode loop: the episodes of ``seeds`` as the copies of one ``World``."""
+    world = World(config, len(seeds))
     world.reset(seeds, options)
     n = config.n_uavs
     stats = [EpisodeStats(config, np.zeros(n)) for _ in seeds]
@@ -209,6 +242,7 @@ def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], metho
             p.reset(config, seed=controller_seed(method, seed))
         states = [None] * len(seeds)
     episode_start = np.ones(n * len(seeds), dtype=bool)
+    hooks.after_step(world, first)
     for _ in range(horizon):
         obs = world.observations()
         if policy:
@@ -225,44 +259,15 @@ def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], metho
                                          episode_start=episode_start[k * n:(k + 1) * n], deterministic=True)
                 actions[k] = check_team_actions(a, n, f"{method}'s predict() output")
         episode_start[:] = False
-        if on_batch_step is not None:
-            on_batch_step(world, obs, actions)
+        if hooks.on_batch_step is not None:
+            hooks.on_batch_step(world, obs, actions)
         world.step(actions)
         cells, targets = world.uav_positions, world.target_cells
         for k in range(len(seeds)):
             stats[k].update(cells[k], targets[k], world.rewards[k])
+        hooks.after_step(world, first)
+    hooks.close()
     out = [s.result(world.metrics(k), world.t) for k, s in enumerate(stats)]
     for row in out:  # the batch's time, shared among its episodes
         row["wall_seconds"] /= len(out)
     return out
-
-
-def _env_episode(predictor, env: UavSearchTrackEnv, seed: int, method: str, mode: str, horizon: int, k: int,
-                 on_step, options) -> dict[str, Any]:
-    """One episode through the PettingZoo env (rendering, per-step hooks)."""
-    n = env.config.n_uavs
-    stats = EpisodeStats(env.config, np.zeros(n))
-    env.reset(seed=seed, options=options)
-    policy = is_policy(predictor)
-    rng = np.random.default_rng(controller_seed(method, seed))
-    state = predictor.initial_state(n) if policy else None
-    if not policy:
-        predictor.reset(env.config, seed=controller_seed(method, seed))
-    if on_step is not None:
-        on_step(k, env)
-    episode_start = np.ones(n, dtype=bool)
-    for _ in range(horizon):
-        if policy:
-            world = env.world
-            probs, state = predictor.action_probabilities(world.observations(), world.masks, state, episode_start)
-            actions = select_actions(probs, world.masks, mode, rng, world.uav_positions)
-        else:
-            actions, state = predictor.predict(env.knowledge(), state=state, episode_start=episode_start,
-                                               deterministic=True)
-            actions = check_team_actions(actions, n, f"{method}'s predict() output")
-        episode_start[:] = False
-        rewards = env.step_team(actions)
-        stats.update(env.world.uav_positions, env.world.target_cells, rewards)
-        if on_step is not None:
-            on_step(k, env)
-    return stats.result(env.metrics(), env.t)

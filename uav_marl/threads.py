@@ -4,6 +4,11 @@ On a 2-core machine an oversubscribed process (torch's intra-op pool plus OpenBL
 the machine, beside another busy process) was measured 2-9x slower than the same work on one
 thread. Every process the suite starts calls ``limit_threads`` first (the command line for the main
 process, ``worker_initializer`` for ``--jobs`` workers); ``--threads N`` asks for more.
+
+It also keeps freed memory in the process (``hold_freed_memory``): the world's step allocates and
+frees the same few arrays of 0.1-1 MB every step, and glibc's defaults hand them back to the kernel
+and fault them in again (at the harness's batch of 16 episodes about 90 page faults per step, the
+old and the new world 0.9x apart on that alone: ``benchmarks/bench_compare.py``).
 """
 
 from __future__ import annotations
@@ -30,12 +35,34 @@ def limit_threads(threads: int | None = 1) -> int:
     from threadpoolctl import threadpool_limits
 
     _limits = threadpool_limits(limits=n)
+    hold_freed_memory()
     try:
         import torch
     except ImportError:  # pragma: no cover - torch is a dependency
         return n
     torch.set_num_threads(n)
     return n
+
+
+#: glibc ``mallopt`` parameters: arrays below 32 MB come from the heap, and up to 256 MB of freed
+#: heap stay in the process (the defaults adapt between 128 kB and 32 MB and trim above twice that).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+MALLOC_SETTINGS = {_M_MMAP_THRESHOLD: 32 << 20, _M_TRIM_THRESHOLD: 256 << 20}
+
+
+def hold_freed_memory() -> bool:
+    """Keep freed memory in this process instead of returning it to the kernel after every step
+    (glibc ``mallopt``; elsewhere nothing). Returns whether the settings were applied."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        return all(libc.mallopt(param, value) == 1 for param, value in MALLOC_SETTINGS.items())
+    except (OSError, AttributeError):  # not glibc (musl has no mallopt)
+        return False
 
 
 def worker_initializer(threads: int = 1) -> None:

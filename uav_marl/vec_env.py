@@ -33,7 +33,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from uav_marl.config import ScenarioConfig
 from uav_marl.env import UavSearchTrackEnv
-from uav_marl.world import N_ACTIONS
+from uav_marl.grid import N_ACTIONS
 
 
 class TrainingEnv(ParallelEnv):

@@ -1,33 +1,33 @@
-"""The search-and-track world as plain array code (no PettingZoo here).
+"""The search-and-track world as plain array code (no PettingZoo here), batch-first.
 
-One ``World`` holds the ground truth (UAV cells, continuous target positions), every UAV's
-cognitive maps (log-odds ``Q``, search status ``E``, UAV locations ``L``), the global coverage
-``F`` and the metric counters. ``step`` follows ``docs/model.md``'s order: move UAVs and targets, sensing
-areas and neighbours, detections, ``Q``/``E``/``L`` updates (``uav_marl.belief``), metrics and
-rewards. All UAVs are processed at once; no Python loop over cells, UAVs or pairs.
+One ``World`` holds ``B >= 1`` copies of an episode of one scenario: the ground truth (UAV cells,
+continuous target positions), every UAV's cognitive maps (log-odds ``Q``, search status ``E``,
+UAV locations ``L``), the global coverage ``F`` and the metric counters, each array with a leading
+copy axis (maps ``(B, n, W, H)``). ``step`` follows ``docs/model.md``'s order in four named
+stages: move UAVs and targets, sensing areas and neighbours with the detections, the ``Q``/``E``/``L``
+updates (``uav_marl.belief``), metrics and rewards. All copies and UAVs are processed at once; no
+Python loop over cells, UAVs or pairs. The PettingZoo env holds a world of ``B = 1`` and reads
+copy 0; the harness steps many episodes of one setting as one world (the VMAS pattern);
+``World.copy(b)`` is copy ``b`` read as one episode (``WorldCopy``: what the env, the renderer,
+the per-step hooks and the heuristics' ``TeamKnowledge`` read).
 
-Randomness comes from three generators spawned from the episode seed: initial positions, target
-motion and sensor noise. Target paths therefore do not depend on what the UAVs do, so every
-controller run on the same episode seed meets the same targets.
+Randomness comes from three generators per copy spawned from its episode seed: initial positions,
+target motion and sensor noise. Target paths therefore do not depend on what the UAVs do, so every
+controller run on the same episode seed meets the same targets, and a copy's episode does not
+depend on the other copies of its world (tested).
 """
 
 from __future__ import annotations
 
-import functools
 import time
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
 from uav_marl import belief, metrics, rewards
 from uav_marl.config import ScenarioConfig
-
-#: Action -> (dx, dy). 0 = stay, then the eight neighbours clockwise from north (+y).
-ACTION_NAMES = ("stay", "N", "NE", "E", "SE", "S", "SW", "W", "NW")
-MOVES = np.array(
-    [(0, 0), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)], dtype=np.int64
-)
-N_ACTIONS = len(MOVES)
+from uav_marl.grid import MOVES, N_ACTIONS, GridTables, batched_distance, block_means, observation_channels
 
 
 def first_episode_entropy(seed_rng: np.random.Generator) -> int:
@@ -80,329 +80,339 @@ def _check_positions(value, shape: tuple[int, int], size: tuple[int, int], name:
     return array.astype(np.int64) if integer else array.copy()
 
 
-def observation_channels(config: ScenarioConfig) -> int:
-    """3 (the paper's windows of P, E / t, L), 5 with ``obs_summary``."""
-    return 5 if config.obs_summary else 3
+def episode_seed_sequence(seed: int | np.random.SeedSequence) -> np.random.SeedSequence:
+    """The seed sequence of the episode that ``env.reset(seed=seed)`` starts (a ``SeedSequence``
+    passes through)."""
+    if isinstance(seed, np.random.SeedSequence):
+        return seed
+    return np.random.SeedSequence(first_episode_entropy(np.random.default_rng(int(seed))))
 
 
-def block_means(maps: np.ndarray, size: int) -> np.ndarray:
-    """``(..., W, H)`` maps averaged over a ``size x size`` partition of the grid (blocks as equal as
-    the grid allows): ``(..., size, size)``, the same shape on every grid."""
-    w, h = maps.shape[-2:]
-    ex = np.linspace(0, w, size + 1).round().astype(int)
-    ey = np.linspace(0, h, size + 1).round().astype(int)
-    sums = np.add.reduceat(np.add.reduceat(maps, ex[:-1], axis=-2), ey[:-1], axis=-1)
-    return sums / (np.diff(ex)[:, None] * np.diff(ey)[None, :])
+def _initial_copy(config: ScenarioConfig, seed_sequence: np.random.SeedSequence, options: dict | None):
+    """One copy's generators (initial state, targets, sensor) and its initial positions, drawn in a
+    fixed order; ``options`` may fix ``uav_positions`` / ``target_positions`` (the draws are made
+    either way, so the other streams do not change)."""
+    c, shape = config, (config.width, config.height)
+    init_ss, target_ss, sensor_ss = seed_sequence.spawn(3)
+    init_rng = np.random.default_rng(init_ss)
+    uavs = np.stack([init_rng.integers(0, c.width, c.n_uavs), init_rng.integers(0, c.height, c.n_uavs)],
+                    axis=1).astype(np.int64)
+    targets = init_rng.random((c.n_targets, 2)) * np.array(shape)
+    waypoints = init_rng.random((c.n_targets, 2)) * np.array(shape)
+    options = dict(options or {})  # other keys are ignored, as Gymnasium envs do
+    if "uav_positions" in options:
+        uavs = _check_positions(options["uav_positions"], (c.n_uavs, 2), shape, "uav_positions", integer=True)
+    if "target_positions" in options:
+        targets = _check_positions(options["target_positions"], (c.n_targets, 2), shape, "target_positions",
+                                   integer=False)
+    return np.random.default_rng(target_ss), np.random.default_rng(sensor_ss), uavs, targets, waypoints
 
 
-@functools.lru_cache(maxsize=64)
-def disc_offsets(radius: float) -> np.ndarray:
-    """Integer offsets ``(dx, dy)`` with ``dx^2 + dy^2 <= radius^2`` (29 for radius 3).
-
-    Cached per radius (controllers ask for it every step); the array is read-only."""
-    r = int(np.floor(radius))
-    dx, dy = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij")
-    inside = dx**2 + dy**2 <= radius**2 + 1e-9
-    offsets = np.stack([dx[inside], dy[inside]], axis=1)
-    offsets.flags.writeable = False
-    return offsets
-
-
-def pairwise_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Euclidean distances between rows of ``a`` (n, 2) and ``b`` (m, 2): ``(n, m)``."""
-    diff = a[:, None, :].astype(np.float64) - b[None, :, :]
-    return np.sqrt((diff**2).sum(axis=-1))
-
-
-def check_team_actions(actions, n_uavs: int, who: str = "actions") -> np.ndarray:
-    """``actions`` as an int64 array ``(n_uavs,)``: one whole number in 0..8 per UAV, or a
-    ``ValueError`` naming ``who`` and what it gave (never truncated, never an index error)."""
-    try:
-        arr = np.asarray(actions)
-    except Exception:  # ragged lists and the like
-        raise ValueError(f"{who} must be {n_uavs} integers in 0..{N_ACTIONS - 1}, got {actions!r}") from None
-    if arr.shape != (n_uavs,) or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
-        raise ValueError(f"{who} must be {n_uavs} integers in 0..{N_ACTIONS - 1} (one per UAV), got "
-                         f"{arr.dtype} of shape {arr.shape}: {str(actions)[:80]}")
-    if np.issubdtype(arr.dtype, np.floating):
-        if not np.isfinite(arr).all() or (arr != np.round(arr)).any():
-            raise ValueError(f"{who} must be whole numbers in 0..{N_ACTIONS - 1}, got {arr.tolist()}")
-    if arr.size and (arr.min() < 0 or arr.max() >= N_ACTIONS):
-        raise ValueError(f"{who} must be in 0..{N_ACTIONS - 1}, got {arr.tolist()}")
-    return arr.astype(np.int64)
-
-
-def action_masks(positions: np.ndarray, width: int, height: int) -> np.ndarray:
-    """int8 ``(n, 9)``: 1 where the move keeps the UAV on the grid (stay is always 1)."""
-    new = positions[:, None, :] + MOVES[None]
-    inside = (new[..., 0] >= 0) & (new[..., 0] < width) & (new[..., 1] >= 0) & (new[..., 1] < height)
-    return inside.astype(np.int8)
-
-
-class GridTables:
-    """The tables every world of one scenario precomputes, with public names (``World`` and
-    ``uav_marl.batch.BatchedWorld`` read the same ones):
-
-    - ``offsets``: the sensing disc's cell offsets; ``pad`` its radius in cells and
-      ``padded_shape`` the grid padded by it (discs are written into padded maps, no bounds test);
-    - ``window_index`` / ``window_inside`` ``(cells, L_o, L_o)``: for every grid cell, the flat
-      indices of its observation window (clipped to the grid) and which of them lie inside, so an
-      observation is a few gathers, cost ``n x L_o^2``;
-    - ``mask_table`` ``(W, H, 9)``: the action mask of every cell; ``size``: the grid as floats.
-    """
-
-    def __init__(self, config: ScenarioConfig):
-        c = config
-        self.shape = (c.width, c.height)
-        self.offsets = disc_offsets(c.sensing_radius)
-        half = c.obs_size // 2
-        o = np.arange(-half, half + 1)
-        gx = np.arange(c.width)[:, None, None, None] + o[None, None, :, None]  # (W, 1, L, 1)
-        gy = np.arange(c.height)[None, :, None, None] + o[None, None, None, :]  # (1, H, 1, L)
-        inside = ((gx >= 0) & (gx < c.width)) & ((gy >= 0) & (gy < c.height))
-        flat = np.clip(gx, 0, c.width - 1) * c.height + np.clip(gy, 0, c.height - 1)
-        self.window_index = flat.reshape(c.n_cells, c.obs_size, c.obs_size)
-        self.window_inside = inside.reshape(c.n_cells, c.obs_size, c.obs_size)
-        self.pad = int(np.abs(self.offsets).max())
-        self.padded_shape = (c.width + 2 * self.pad, c.height + 2 * self.pad)
-        xs, ys = np.meshgrid(np.arange(c.width), np.arange(c.height), indexing="ij")
-        masks = action_masks(np.stack([xs.ravel(), ys.ravel()], 1), c.width, c.height)
-        self.mask_table = masks.reshape(c.width, c.height, N_ACTIONS)
-        self.size = np.array(self.shape, dtype=np.float64)
+def _call(_name: str, part, *args):
+    return part(*args)
 
 
 class World:
-    """Ground truth, cognitive maps and metrics of one episode."""
+    """Ground truth, cognitive maps and metrics of ``batch`` episodes of one ``config``, stepped
+    together: ``reset(seeds)`` starts copy ``b`` on the episode ``env.reset(seed=seeds[b])``
+    starts, ``step(actions (B, n))`` advances all copies."""
 
-    def __init__(self, config: ScenarioConfig):
-        self.config = config
-        c = config
-        self.tables = GridTables(config)
-        self.shape, self.offsets = self.tables.shape, self.tables.offsets
-        self._uav_index = np.arange(c.n_uavs)
-        self._eye = np.eye(c.n_uavs, dtype=bool)
-        self._disc_rows = np.repeat(self._uav_index[:, None], len(self.offsets), axis=1)
+    def __init__(self, config: ScenarioConfig, batch: int = 1):
+        if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+            raise ValueError(f"batch must be an integer >= 1, got {batch!r}")
+        self.config, self.batch = config, int(batch)
+        self.tables = t = GridTables(config)
+        self.shape, self.offsets = t.shape, t.offsets
+        n, k = config.n_uavs, len(self.offsets)
+        wp, hp = t.padded_shape
+        self._copies = np.arange(self.batch)[:, None]  # (B, 1)
+        self._uavs = np.arange(n)[None, :]  # (1, n)
+        # Flat index of (copy, UAV) into padded (B, n, Wp, Hp) maps, of a copy into (B, Wp, Hp), and
+        # of (copy, UAV) into unpadded (B, n, W, H) maps.
+        self._row_base = ((self._copies * n + self._uavs) * (wp * hp))[..., None]  # (B, n, 1)
+        self._copy_base = (np.arange(self.batch) * (wp * hp))[:, None, None]  # (B, 1, 1)
+        self._map_base = (self._copies * n + self._uavs) * config.n_cells  # (B, n)
+        self._mask_base = (self._copies * n + self._uavs) * N_ACTIONS  # (B, n): into (B, n, 9) masks
+        self._heading = np.empty((self.batch, config.n_targets))
+        self._fresh = np.empty((self.batch, config.n_targets, 2))
+        self._noise = np.empty((self.batch, n, k))
+        self._eye = np.broadcast_to(np.eye(n, dtype=bool), (self.batch, n, n))
         self.t = 0
-        #: Set to a dict to accumulate seconds per part of ``step`` (benchmarks/bench_env.py).
+        #: Set to a dict to accumulate seconds per stage of ``step`` (benchmarks/bench_env.py).
         self.timings: dict[str, float] | None = None
 
     # ------------------------------------------------------------------ episode
-    def reset(self, seed_sequence: np.random.SeedSequence, options: dict | None = None) -> None:
-        """Start an episode from ``seed_sequence``; ``options`` may fix ``uav_positions``
-        (``(n_uavs, 2)`` integer cells) and ``target_positions`` (``(n_targets, 2)`` continuous
-        positions in ``[0, L)``), the rest still drawn from the seed (the draws are made either way,
-        so the other streams do not change). Other keys are ignored (Gymnasium's convention; the
-        PettingZoo API test passes one)."""
-        c = self.config
-        init_ss, target_ss, sensor_ss = seed_sequence.spawn(3)
-        init_rng = np.random.default_rng(init_ss)
-        self.target_rng = np.random.default_rng(target_ss)
-        self.sensor_rng = np.random.default_rng(sensor_ss)
-
+    def reset(self, seeds: Sequence[int | np.random.SeedSequence], options: dict | None = None) -> None:
+        """Start copy ``b`` on episode ``seeds[b]`` (an episode seed, or the ``SeedSequence`` the
+        env draws from its own stream); ``options`` go to every copy: ``uav_positions``
+        (``(n_uavs, 2)`` integer cells) and ``target_positions`` (``(n_targets, 2)`` in ``[0, L)``),
+        checked; other keys are ignored (Gymnasium's convention)."""
+        if len(seeds) != self.batch:
+            raise ValueError(f"reset needs {self.batch} seeds (one per copy), got {len(seeds)}")
+        c, b, n = self.config, self.batch, self.config.n_uavs
+        copies = [_initial_copy(c, episode_seed_sequence(s), options) for s in seeds]
+        self.target_rngs = [copy[0] for copy in copies]
+        self.sensor_rngs = [copy[1] for copy in copies]
+        self.uav_positions, self.target_positions, self.waypoints = (np.stack([copy[i] for copy in copies])
+                                                                     for i in (2, 3, 4))
         self.t = 0
-        self.uav_positions = np.stack(
-            [init_rng.integers(0, c.width, c.n_uavs), init_rng.integers(0, c.height, c.n_uavs)],
-            axis=1,
-        ).astype(np.int64)
-        self.target_positions = init_rng.random((c.n_targets, 2)) * np.array(self.shape)
-        self.waypoints = init_rng.random((c.n_targets, 2)) * np.array(self.shape)
-        options = dict(options or {})  # other keys are ignored, as Gymnasium envs do
-        if "uav_positions" in options:
-            self.uav_positions = _check_positions(options["uav_positions"], (c.n_uavs, 2), self.shape,
-                                                  "uav_positions", integer=True)
-        if "target_positions" in options:
-            self.target_positions = _check_positions(options["target_positions"], (c.n_targets, 2), self.shape,
-                                                     "target_positions", integer=False)
-
-        n, w, h = c.n_uavs, c.width, c.height
-        self.log_odds = np.zeros((n, w, h), dtype=np.float64)
-        self.search_status = np.zeros((n, w, h), dtype=np.int32)
-        self.coverage = np.zeros((w, h), dtype=np.int64)  # F(x, y): last step covered
-        self.target_observed_steps = np.zeros(c.n_targets, dtype=np.int64)
-        self.local_exploration = np.zeros(n, dtype=np.float64)  # beta_i,t of eq. (37)
-        self.adjacency = self._neighbours()
-        self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self.adjacency, self.shape)
-        self.rewards = np.zeros(n, dtype=np.float64)
-        self.reward_parts = (np.zeros(n), np.zeros(n), np.zeros(n))  # r1, r2, r3 of the last step
-        self.masks = self.tables.mask_table[self.uav_positions[:, 0], self.uav_positions[:, 1]]
+        self.log_odds = np.zeros((b, n, *self.shape), dtype=np.float64)
+        self.search_status = np.zeros((b, n, *self.shape), dtype=np.int32)
+        self.coverage = np.zeros((b, *self.shape), dtype=np.int64)  # F(x, y): last step covered
+        self.target_observed_steps = np.zeros((b, c.n_targets), dtype=np.int64)
+        self.local_exploration = np.zeros((b, n), dtype=np.float64)  # beta_i,t of eq. (37)
+        self._uav_uav = batched_distance(self.uav_positions, self.uav_positions)
+        self._hood = belief.Neighbourhood(self._neighbours())
+        self.adjacency = self._hood.adjacency
+        self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self._hood, self.shape)
+        self.rewards = np.zeros((b, n), dtype=np.float64)
+        self.reward_parts = (np.zeros((b, n)), np.zeros((b, n)), np.zeros((b, n)))  # r1, r2, r3 of the last step
+        self.masks = self.tables.mask_table[self.uav_positions[..., 0], self.uav_positions[..., 1]]
 
     @property
     def target_cells(self) -> np.ndarray:
         return np.floor(self.target_positions).astype(np.int64)
 
-    def _neighbours(self, uav_distance: np.ndarray | None = None) -> np.ndarray:
-        """``N_i,t`` as a bool adjacency with a true diagonal (``R_c = 0``: only the diagonal)."""
+    def _neighbours(self) -> np.ndarray:
+        """``N_i,t`` as a bool adjacency ``(B, n, n)`` with a true diagonal (``R_c = 0``: only it)."""
         if self.config.comm_radius == 0:
             return self._eye.copy()
-        if uav_distance is None:
-            uav_distance = pairwise_distance(self.uav_positions, self.uav_positions)
-        return uav_distance <= self.config.comm_radius + 1e-9
+        return self._uav_uav <= self.config.comm_radius + 1e-9
 
     # ------------------------------------------------------------------ dynamics
+    def step(self, actions: np.ndarray) -> None:
+        """Advance every copy one step with ``actions`` ``(B, n)`` (ints in 0..8), in
+        ``docs/model.md``'s order. The stages hand their products on as arguments: nothing of one
+        step outlives it but the world's state."""
+        stage = self._stage if self.timings is not None else _call
+        stage("motion", self._move, actions)
+        sensed, detections = stage("sensing+detections", self._sense)
+        refresh = stage("belief update+fusion", self._update_maps, sensed, detections)
+        stage("metrics+rewards", self._score, refresh)
+
+    def _stage(self, name: str, part, *args):
+        """``part(*args)``, its seconds added to ``timings[name]`` (benchmarks/bench_env.py's split)."""
+        start = time.perf_counter()
+        out = part(*args)
+        self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - start
+        return out
+
+    def _move(self, actions: np.ndarray) -> None:
+        """1. UAVs (an unavailable, off-grid action leaves the UAV where it is) and targets."""
+        allowed = self.masks.reshape(-1)[self._mask_base + actions].astype(bool)
+        self.uav_positions = self.uav_positions + MOVES[actions] * allowed[..., None]
+        self._move_targets()
+        self.t += 1
+
     def _move_targets(self) -> None:
+        """Targets: a random walk or random waypoints at ``target_speed`` (each copy's own draws),
+        reflected at the borders, kept strictly inside ``[0, L)``."""
         c = self.config
         if c.target_speed == 0:
             return
         size = self.tables.size
         if c.target_motion == "random_walk":
-            heading = self.target_rng.uniform(0.0, 2.0 * np.pi, c.n_targets)
-            step = np.empty((c.n_targets, 2))
-            np.cos(heading, out=step[:, 0])
-            np.sin(heading, out=step[:, 1])
+            heading = self._heading  # uniform in [0, 2 pi): the same doubles as rng.uniform(0, 2 pi)
+            for rng, row in zip(self.target_rngs, heading):
+                rng.random(out=row)
+            heading *= 2.0 * np.pi
+            step = np.empty((*heading.shape, 2))
+            np.cos(heading, out=step[..., 0])
+            np.sin(heading, out=step[..., 1])
             new = self.target_positions + c.target_speed * step
         else:  # random_waypoint
             delta = self.waypoints - self.target_positions
-            dist = np.sqrt((delta**2).sum(axis=1))
+            dist = np.sqrt((delta**2).sum(axis=-1))
             arrive = dist <= c.target_speed
             scale = np.where(arrive, 1.0, c.target_speed / np.maximum(dist, 1e-12))
-            new = self.target_positions + delta * scale[:, None]
-            fresh = self.target_rng.random((c.n_targets, 2)) * size
-            self.waypoints = np.where(arrive[:, None], fresh, self.waypoints)
-        # Reflect at the borders, then keep strictly inside [0, L).
-        new = np.abs(new)
-        new = np.where(new >= size, 2.0 * size - new, new)
-        self.target_positions = np.minimum(new, np.nextafter(size, 0.0))
+            new = self.target_positions + delta * scale[..., None]
+            for rng, row in zip(self.target_rngs, self._fresh):
+                rng.random(out=row)
+            fresh = self._fresh * size
+            self.waypoints = np.where(arrive[..., None], fresh, self.waypoints)
+        np.abs(new, out=new)
+        np.subtract(2.0 * size, new, out=new, where=new >= size)  # reflect at the far borders
+        self.target_positions = np.minimum(new, self.tables.upper, out=new)
 
-    def step(self, actions: np.ndarray) -> None:
-        """Advance one step with ``actions`` (int array ``(n_uavs,)`` in 0..8), in ``docs/model.md``'s order."""
-        if self.timings is None:
-            self._move(actions)
-            self._sense()
-            self._update_maps()
-            self._score()
-            return
-        parts = (("motion", self._move, (actions,)), ("sensing+detections", self._sense, ()),
-                 ("belief update+fusion", self._update_maps, ()), ("metrics+rewards", self._score, ()))
-        for name, part, args in parts:  # benchmarks/bench_env.py asks for the split
-            start = time.perf_counter()
-            part(*args)
-            self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - start
-
-    def _move(self, actions: np.ndarray) -> None:
-        """1. UAVs (an unavailable, off-grid action leaves the UAV where it is) and targets."""
-        allowed = self.masks[self._uav_index, actions].astype(bool)
-        self.uav_positions = self.uav_positions + MOVES[actions] * allowed[:, None]
-        self._move_targets()
-        self.t += 1
-
-    def _sense(self) -> None:
+    def _sense(self) -> tuple[np.ndarray, np.ndarray]:
         """2-3. Sensing areas ``S_i,t`` and neighbours ``N_i,t`` from the new positions, then the
         detections: ``Z ~ Bernoulli(P_D)`` on target cells, ``Bernoulli(P_F)`` elsewhere, drawn for
         every disc cell on or off the grid (so the sensor stream does not depend on positions).
-        Discs are written into maps padded by the disc radius: no bounds test is needed."""
-        c = self.config
-        n, w, h = c.n_uavs, c.width, c.height
-        pad, (wp, hp) = self.tables.pad, self.tables.padded_shape
-        cells = (self.uav_positions + pad)[:, None, :] + self.offsets[None]  # (n, K, 2), padded
-        cx, cy = cells[..., 0], cells[..., 1]
-        sensed_padded = np.zeros((n, wp, hp), dtype=bool)
-        sensed_padded[self._disc_rows, cx, cy] = True
-        self._sensed = sensed_padded[:, pad : pad + w, pad : pad + h]
-        self._uav_uav = pairwise_distance(self.uav_positions, self.uav_positions)
-        self.adjacency = self._neighbours(self._uav_uav)
+        Discs are written into maps padded by the disc radius by flat index (one scatter per array,
+        no bounds test)."""
+        c, tb = self.config, self.tables
+        pad, (wp, hp), (w, h) = tb.pad, tb.padded_shape, self.shape
+        cells = (self.uav_positions + pad)[:, :, None, :] + self.offsets[None, None]  # (B, n, K, 2)
+        within = cells[..., 0] * hp + cells[..., 1]  # (B, n, K): index inside one padded map
+        sensed = np.zeros((self.batch, c.n_uavs, wp, hp), dtype=bool)
+        sensed.reshape(-1)[self._row_base + within] = True
+        sensed = sensed[:, :, pad : pad + w, pad : pad + h]
+        self._uav_uav = batched_distance(self.uav_positions, self.uav_positions)
+        adjacency = self._neighbours()
+        if not self._hood.same(adjacency):  # what the fusion derives from it, reused while it holds
+            self._hood = belief.Neighbourhood(adjacency)
+        self.adjacency = self._hood.adjacency
         target_cells = self.target_cells
-        occupied = np.zeros((wp, hp), dtype=bool)
-        occupied[target_cells[:, 0] + pad, target_cells[:, 1] + pad] = True
-        noise = self.sensor_rng.random(cx.shape)
-        hit = noise < np.where(occupied[cx, cy], c.p_detect, c.p_false_alarm)
-        detections_padded = np.zeros((n, wp, hp), dtype=bool)
-        detections_padded[self._disc_rows[hit], cx[hit], cy[hit]] = True
-        self._detections = detections_padded[:, pad : pad + w, pad : pad + h]
+        occupied = np.zeros((self.batch, wp, hp), dtype=bool)
+        occupied[self._copies, target_cells[..., 0] + pad, target_cells[..., 1] + pad] = True
+        for rng, out in zip(self.sensor_rngs, self._noise):
+            rng.random(out=out)
+        hit = self._noise < np.where(occupied.reshape(-1)[self._copy_base + within], c.p_detect, c.p_false_alarm)
+        detections = np.zeros((self.batch, c.n_uavs, wp, hp), dtype=bool)
+        detections.reshape(-1)[(self._row_base + within)[hit]] = True
+        return sensed, detections[:, :, pad : pad + w, pad : pad + h]
 
-    def _update_maps(self) -> None:
-        """4. Section 4's update and fusion (``uav_marl.belief``), and the global coverage ``F``."""
-        c, t, sensed = self.config, self.t, self._sensed
-        if c.exploration_reward == "refresh":  # priced on the UAV's own map before this step's update
-            self._refresh = rewards.refresh_reward(self.search_status, sensed, t, len(self.offsets), c.w_explore)
-        increments = belief.log_odds_increment(self._detections, sensed, c.p_detect, c.p_false_alarm)
-        fused = belief.fuse_log_odds(self.log_odds, increments, self.adjacency, c.decay)
+    def _update_maps(self, sensed: np.ndarray, detections: np.ndarray) -> np.ndarray | None:
+        """4. Section 4's update and fusion (``uav_marl.belief``), and the global coverage ``F``;
+        returns the refresh exploration reward where the scenario pays it (priced on each UAV's own
+        map before this step's update), else ``None``."""
+        c, t = self.config, self.t
+        refresh = None
+        if c.exploration_reward == "refresh":
+            refresh = rewards.refresh_reward(self.search_status, sensed, t, len(self.offsets), c.w_explore)
+        increments = belief.log_odds_increment(detections, sensed, c.p_detect, c.p_false_alarm)
+        fused = belief.fuse_log_odds(self.log_odds, increments, self._hood, c.decay)
         self.log_odds = np.minimum(np.maximum(fused, -belief.Q_MAX, out=fused), belief.Q_MAX, out=fused)
-        self.search_status = belief.fuse_search_status(self.search_status, sensed, self.adjacency, t)
-        self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self.adjacency, self.shape)
-        self.coverage[sensed.any(axis=0)] = t
+        self.search_status = belief.fuse_search_status(self.search_status, sensed, self._hood, t)
+        self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self._hood, self.shape)
+        self.coverage[sensed.any(axis=1)] = t
+        return refresh
 
-    def _score(self) -> None:
+    def _score(self, refresh: np.ndarray | None) -> None:
         """5. Metrics (7) (``uav_marl.metrics``) and rewards (35)-(38) (``uav_marl.rewards``)."""
         c = self.config
-        uav_target = pairwise_distance(self.uav_positions, self.target_cells)  # (n, V)
+        uav_target = batched_distance(self.uav_positions, self.target_cells)  # (B, n, V)
         self.target_observed_steps += metrics.observed_targets(uav_target, c.sensing_radius)
         track = rewards.tracking_reward(uav_target, c.sensing_radius, c.w_track, c.tracking_reward == "shared")
         exploration = rewards.local_exploration(self.search_status, self.t)
         if c.exploration_reward == "refresh":
-            explore = self._refresh
+            explore = refresh
         else:
             explore = rewards.exploration_reward(exploration, self.local_exploration, c.w_explore)
         self.local_exploration = exploration
         overlap = rewards.overlap_penalty(self._uav_uav, c.sensing_radius, c.w_overlap)
         self.reward_parts = (track, explore, overlap)
         self.rewards = track + explore - overlap
-        self.masks = self.tables.mask_table[self.uav_positions[:, 0], self.uav_positions[:, 1]]
+        self.masks = self.tables.mask_table[self.uav_positions[..., 0], self.uav_positions[..., 1]]
 
     # ------------------------------------------------------------------ views
     def observations(self) -> np.ndarray:
-        """float32 ``(n_uavs, 3, L_o, L_o)``: windows of ``P``, ``E / max(t, 1)`` and ``L``."""
-        c = self.config
-        cell = self.uav_positions[:, 0] * c.height + self.uav_positions[:, 1]
-        index = self.tables.window_index[cell] + (self._uav_index * c.n_cells)[:, None, None]
-        inside = self.tables.window_inside[cell]
-        obs = np.empty((c.n_uavs, observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
+        """float32 ``(B, n, C, L_o, L_o)``: windows of ``P``, ``E / max(t, 1)`` and ``L`` (and with
+        ``obs_summary`` block means of the whole ``P`` and ``E / t``)."""
+        c, tb = self.config, self.tables
+        cell = self.uav_positions[..., 0] * c.height + self.uav_positions[..., 1]  # (B, n)
+        index = tb.window_index[cell] + self._map_base[..., None, None]
+        inside = tb.window_inside[cell]
+        obs = np.empty((self.batch, c.n_uavs, observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
         q = self.log_odds.reshape(-1)[index]
-        obs[:, 0] = np.where(inside, 1.0 / (1.0 + np.exp(q)), 0.0)
-        obs[:, 1] = np.where(inside, self.search_status.reshape(-1)[index] / float(max(self.t, 1)), 1.0)
-        obs[:, 2] = np.where(inside, self.uav_locations.reshape(-1)[index], 0.0)
+        obs[:, :, 0] = np.where(inside, 1.0 / (1.0 + np.exp(q)), 0.0)
+        obs[:, :, 1] = np.where(inside, self.search_status.reshape(-1)[index] / float(max(self.t, 1)), 1.0)
+        obs[:, :, 2] = np.where(inside, self.uav_locations.reshape(-1)[index], 0.0)
         if c.obs_summary:
-            obs[:, 3] = block_means(self.probability(), c.obs_size)
-            obs[:, 4] = block_means(self.search_status / float(max(self.t, 1)), c.obs_size)
+            obs[:, :, 3] = block_means(self.probability(), c.obs_size)
+            obs[:, :, 4] = block_means(self.search_status / float(max(self.t, 1)), c.obs_size)
         return obs
 
     def global_state(self) -> np.ndarray:
-        """float32 ``(3, W, H)``: true target occupancy, ``F / max(t, 1)``, all-UAV locations."""
-        c = self.config
-        state = np.zeros((3, c.width, c.height), dtype=np.float32)
-        cells = self.target_cells
-        state[0, cells[:, 0], cells[:, 1]] = 1.0
-        state[1] = self.coverage / float(max(self.t, 1))
-        state[2, self.uav_positions[:, 0], self.uav_positions[:, 1]] = 1.0
+        """float32 ``(B, 3, W, H)``: true target occupancy, ``F / max(t, 1)``, all-UAV locations."""
+        state = np.zeros((self.batch, 3, *self.shape), dtype=np.float32)
+        cells, uavs = self.target_cells, self.uav_positions
+        state[self._copies, 0, cells[..., 0], cells[..., 1]] = 1.0
+        state[:, 1] = self.coverage / float(max(self.t, 1))
+        state[self._copies, 2, uavs[..., 0], uavs[..., 1]] = 1.0
         return state
 
     def agent_states(self) -> np.ndarray:
-        """float32 ``(n_uavs, 4, W, H)``: the global state plus a one-hot of each UAV's own cell."""
-        c = self.config
-        out = np.empty((c.n_uavs, 4, c.width, c.height), dtype=np.float32)
-        out[:, :3] = self.global_state()[None]
-        out[:, 3] = 0.0
-        out[self._uav_index, 3, self.uav_positions[:, 0], self.uav_positions[:, 1]] = 1.0
+        """float32 ``(B, n, 4, W, H)``: the global state plus a one-hot of each UAV's own cell."""
+        out = np.empty((self.batch, self.config.n_uavs, 4, *self.shape), dtype=np.float32)
+        out[:, :, :3] = self.global_state()[:, None]
+        out[:, :, 3] = 0.0
+        out[self._copies, self._uavs, 3, self.uav_positions[..., 0], self.uav_positions[..., 1]] = 1.0
         return out
+
+    def probability(self) -> np.ndarray:
+        """``(B, n, W, H)``: every UAV's target-probability map ``P_i``."""
+        return belief.probability_from_log_odds(self.log_odds)
+
+    def copy(self, b: int = 0) -> WorldCopy:
+        """Copy ``b`` read as one episode (no data is copied)."""
+        if not 0 <= b < self.batch:
+            raise IndexError(f"copy must be in 0..{self.batch - 1}, got {b}")
+        return WorldCopy(self, b)
+
+    def knowledge(self, b: int, observations: np.ndarray | None = None) -> TeamKnowledge:
+        """What copy ``b``'s UAVs know now (copies of the arrays); ``observations`` ``(n, C, L, L)``
+        if already built."""
+        return TeamKnowledge(
+            config=self.config, t=self.t,
+            observations=self.observations()[b] if observations is None else observations,
+            action_masks=self.masks[b].copy(), own_cells=self.uav_positions[b].copy(),
+            neighbours=self.adjacency[b].copy(), probability=belief.probability_from_log_odds(self.log_odds[b]),
+            search_status=self.search_status[b].copy(), uav_locations=self.uav_locations[b].copy(),
+        )
+
+    def metrics(self, b: int) -> dict:
+        """Copy ``b``'s observation rate, exploration rate, per-target rates and their std, over
+        the steps taken (``uav_marl.metrics``: (7)-(9) with ``t`` in place of ``T``)."""
+        return metrics.episode_metrics(self.target_observed_steps[b], self.coverage[b], self.t)
+
+
+#: The per-copy arrays a ``WorldCopy`` reads (copy ``b`` of each).
+COPY_ARRAYS = ("uav_positions", "target_positions", "waypoints", "log_odds", "search_status", "coverage",
+               "target_observed_steps", "local_exploration", "adjacency", "uav_locations", "rewards", "masks")
+
+
+class WorldCopy:
+    """Copy ``b`` of a ``World`` read as one episode (a view: it follows the world as it steps).
+
+    Every array of ``COPY_ARRAYS`` without the copy axis (``uav_positions`` ``(n, 2)``, maps
+    ``(n, W, H)``, ...), ``t``, ``config``, ``target_cells``, ``reward_parts``, and the world's views
+    for this copy: ``observations()``, ``global_state()``, ``agent_states()``, ``probability()``,
+    ``knowledge()`` and ``metrics()``. What the env, the renderer and per-step hooks read.
+    """
+
+    def __init__(self, world: World, b: int):
+        self.parent, self.index, self.config = world, int(b), world.config  # parent: the whole World
+
+    def __getattr__(self, name: str):
+        if name in COPY_ARRAYS:
+            return getattr(self.parent, name)[self.index]
+        raise AttributeError(f"{type(self).__name__} has no attribute {name!r}")
+
+    @property
+    def t(self) -> int:
+        return self.parent.t
+
+    @property
+    def timings(self) -> dict[str, float] | None:
+        return self.parent.timings
+
+    @timings.setter
+    def timings(self, value: dict[str, float] | None) -> None:
+        self.parent.timings = value
+
+    @property
+    def target_cells(self) -> np.ndarray:
+        return np.floor(self.target_positions).astype(np.int64)
+
+    @property
+    def reward_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return tuple(part[self.index] for part in self.parent.reward_parts)
+
+    def observations(self) -> np.ndarray:
+        return self.parent.observations()[self.index]
+
+    def global_state(self) -> np.ndarray:
+        return self.parent.global_state()[self.index]
+
+    def agent_states(self) -> np.ndarray:
+        return self.parent.agent_states()[self.index]
 
     def probability(self) -> np.ndarray:
         return belief.probability_from_log_odds(self.log_odds)
 
     def knowledge(self, observations: np.ndarray | None = None) -> TeamKnowledge:
-        """What each UAV knows now (copies), stacked over UAVs; ``observations`` if already built."""
-        return TeamKnowledge(
-            config=self.config,
-            t=self.t,
-            observations=self.observations() if observations is None else observations,
-            action_masks=self.masks.copy(),
-            own_cells=self.uav_positions.copy(),
-            neighbours=self.adjacency.copy(),
-            probability=self.probability(),
-            search_status=self.search_status.copy(),
-            uav_locations=self.uav_locations.copy(),
-        )
-
-    # ------------------------------------------------------------------ metrics
-    def target_observation_rates(self) -> np.ndarray:
-        return metrics.target_observation_rates(self.target_observed_steps, self.t)
-
-    def observation_rate(self) -> float:
-        """``alpha-bar`` (7)-(8) over the ``t`` steps taken."""
-        return float(self.target_observation_rates().mean())
-
-    def exploration_rate(self) -> float:
-        """``beta`` (9) with ``t`` in place of ``T``."""
-        return metrics.exploration_rate(self.coverage, self.t)
+        return self.parent.knowledge(self.index, observations)
 
     def metrics(self) -> dict:
-        """Observation rate, exploration rate, per-target rates and their std, over the steps taken."""
-        return metrics.episode_metrics(self.target_observed_steps, self.coverage, self.t)
+        return self.parent.metrics(self.index)
