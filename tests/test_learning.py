@@ -14,7 +14,7 @@ from uav_marl.learning import (
     make_training_env,
     train,
 )
-from uav_marl.policies import load_policy, load_sb3_policy
+from uav_marl.predictors import load_policy, load_sb3_policy
 from uav_marl.vec_env import make_vec_env
 
 ALGORITHMS = registry.names("learned")

@@ -204,7 +204,7 @@ def test_postgres_study_from_two_processes(tmp_path):
     r = tune(tmp_path, "--method", "lawnmower", "--trials", "6", "--jobs", "2", "--storage", POSTGRES,
              "--study-name", name, *QUICK)
     assert r.returncode == 0, r.stderr
-    from tuning.study import resolve_storage_url
+    from tuning.storage import resolve_storage_url
 
     study = load(resolve_storage_url(POSTGRES), name)
     done = finished(study)

@@ -22,7 +22,6 @@
 from __future__ import annotations
 
 import json
-import os
 import time
 import warnings
 from pathlib import Path
@@ -33,6 +32,7 @@ import optuna
 from optuna.trial import TrialState
 
 from tuning.samplers import params_of
+from tuning.storage import DEFAULT_DIR, looks_like_url, open_storage, redact, resolve_storage_url
 from uav_marl import registry
 from uav_marl.config import SCENARIOS
 from uav_marl.errors import UsageError
@@ -56,92 +56,11 @@ warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning
 METRICS = ("observation_rate", "exploration_rate", "mean_uav_return", "sum")
 OBJECTIVE_LABELS = {"observation_rate": "average observation rate", "exploration_rate": "average exploration rate",
                     "mean_uav_return": "episode reward per UAV", "sum": "observation + exploration rate"}
-DEFAULT_DIR = Path("runs/tuning")
-DEFAULT_STORAGE = f"sqlite:///{DEFAULT_DIR / 'studies.db'}"
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
 
 
 class SurplusTrial(Exception):
     """The study already has its trials: this one stops before doing anything."""
-
-
-# ---------------------------------------------------------------------------------- storage
-def _looks_like_url(url: str) -> bool:
-    scheme, sep, rest = url.partition("://")
-    if not sep or not scheme or not rest:
-        return False
-    return not (scheme.startswith("sqlite") and rest in ("/", ""))  # sqlite:/// names no file
-
-
-def resolve_storage_url(url: str | None) -> str:
-    """The storage URL to open: ``url``, ``$UAV_MARL_STORAGE`` or the default SQLite file.
-
-    SQLite: a relative path's folder is created (like every output under ``runs/``); an absolute
-    path's folder must exist (``UsageError`` otherwise: nothing is created at the file-system root).
-    A plain ``postgresql://`` URL uses SQLAlchemy's default driver (psycopg 3 since SQLAlchemy 2.1;
-    the ``[postgres]`` extra installs it and psycopg2); ``postgresql+psycopg2://`` picks psycopg2.
-    """
-    url = url or os.environ.get("UAV_MARL_STORAGE") or DEFAULT_STORAGE
-    if url.startswith("sqlite:///"):
-        path = Path(url[len("sqlite:///"):])
-        if path.is_absolute():
-            if not path.parent.is_dir():
-                raise UsageError(f"--storage {url}: folder {path.parent} does not exist; create it or name "
-                                 "another file (a relative path's folder is created)")
-        else:
-            path.parent.mkdir(parents=True, exist_ok=True)
-        return url
-    password = os.environ.get("UAV_MARL_DB_PASSWORD")
-    if password:
-        from sqlalchemy.engine import make_url
-
-        parsed = make_url(url)
-        if parsed.username and parsed.password is None:
-            url = parsed.set(password=password).render_as_string(hide_password=False)
-    return url
-
-
-def redact(url: str) -> str:
-    try:
-        from sqlalchemy.engine import make_url
-
-        return make_url(url).render_as_string(hide_password=True)
-    except Exception:  # not a URL SQLAlchemy can parse: print only its scheme
-        return url.split("://", 1)[0] + "://..."
-
-
-def open_storage(url: str, heartbeat: int = 30) -> optuna.storages.RDBStorage:
-    """An RDB storage with heartbeats and retry of stale trials; a clear error if it cannot open."""
-    engine_kwargs: dict[str, Any] = {}
-    if url.startswith("sqlite"):
-        engine_kwargs["connect_args"] = {"timeout": 60}
-    else:
-        engine_kwargs["pool_pre_ping"] = True
-    try:
-        return optuna.storages.RDBStorage(
-            url,
-            engine_kwargs=engine_kwargs,
-            heartbeat_interval=heartbeat,
-            grace_period=2 * heartbeat,
-            heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=3),
-        )
-    except Exception as exc:  # SQLAlchemy / driver errors: name the (redacted) URL, not the secret
-        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise UsageError(f"cannot open storage {redact(url)}: {type(exc).__name__}: "
-                         f"{redact_text(detail, url)}") from None
-
-
-def redact_text(text: str, url: str) -> str:
-    """``text`` with the URL and its ``:password@`` part masked (only there: a short password is
-    not masked wherever its letters occur)."""
-    try:
-        from sqlalchemy.engine import make_url
-
-        password = make_url(url).password
-    except Exception:
-        password = None
-    text = text.replace(url, redact(url))
-    return text.replace(f":{password}@", ":***@") if password else text
 
 
 # ---------------------------------------------------------------------------------- objective
@@ -194,7 +113,7 @@ class Objective:
 
     def _train(self, trial: optuna.Trial, params: dict[str, Any]):
         from tuning.pruning import TrialEvalCallback
-        from uav_marl.policies import load_policy
+        from uav_marl.predictors import load_policy
 
         spec = RunSpec(self.method, "train", seed=trial.number, timesteps=self.timesteps,
                        out=str(self.out_dir / "runs" / f"trial_{trial.number:04d}"), params=params,
@@ -372,7 +291,7 @@ def _tune(args) -> None:
     check_episode_flags(args.episodes, SEED_BASE, args.jobs)  # trials are evaluated on the benchmark's seeds
     if args.heldout < 0:
         raise UsageError(f"--heldout must be >= 0 (episodes per UAV count; 0 = no held-out check), got {args.heldout}")
-    if args.storage is not None and not _looks_like_url(args.storage):
+    if args.storage is not None and not looks_like_url(args.storage):
         raise UsageError(f"--storage must be an Optuna/SQLAlchemy URL such as sqlite:///runs/tuning/studies.db "
                          f"or postgresql://user@host/db, got {args.storage!r}")
     if args.heldout and registry.get(args.method).learned:

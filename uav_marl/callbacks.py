@@ -89,7 +89,7 @@ class RolloutCurveCallback(_EnvStepCallback):
 class EvaluationCallback(_EnvStepCallback):
     """Every ``eval_every`` environment steps: the policy on fixed seeds (``EVAL_SEED_BASE + k``) in
     each action mode, one learning-curve row per mode (source ``eval``). Subclasses react in
-    ``on_evaluation`` and return False to stop training (``tuning.study.TrialEvalCallback``)."""
+    ``on_evaluation`` and return False to stop training (``tuning.pruning.TrialEvalCallback``)."""
 
     def __init__(self, spec: RunSpec, config: ScenarioConfig, curve_path: Path, start_steps: int = 0):
         super().__init__(spec, config)

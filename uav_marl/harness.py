@@ -107,7 +107,7 @@ def make_predictor(method: str, params: dict[str, Any] | None = None, model: str
             raise HarnessError(f"{method}: {exc}") from None
     if params:
         raise HarnessError(f"{method}: parameters of a learned method are its model's; pass --model instead")
-    from uav_marl.policies import load_policy, load_sb3_policy
+    from uav_marl.predictors import load_policy, load_sb3_policy
 
     if model is None:
         found = default_models(method)
@@ -133,7 +133,7 @@ DEVICE = {"name": "cpu"}
 
 
 def set_device(device: str) -> None:
-    from uav_marl.policies import resolve_device
+    from uav_marl.predictors import resolve_device
 
     resolve_device(device)  # fails here on a bad or missing device
     DEVICE["name"] = device

@@ -296,7 +296,7 @@ def _extend_run(meta_path: Path, meta: dict, spec: RunSpec, params: TrainParams)
 
 def export_run_policy(model, spec: RunSpec, config: ScenarioConfig, params: TrainParams, final: dict) -> Path:
     """The run's policy in the shipped format (``policy.pt`` + ``policy.json`` in the run folder)."""
-    from uav_marl.policies import export_policy
+    from uav_marl.predictors import export_policy
 
     method = registry.get(spec.algo)
     meta = {"method": spec.algo, "algo": spec.algo, "recurrent": method.recurrent, "centralised": method.centralised,

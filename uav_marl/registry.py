@@ -148,7 +148,7 @@ class MethodSpec:
         """A heuristic's controller (learned methods are loaded with ``uav_marl.policies``)."""
         if self.learned:
             raise ValueError(f"{self.name} is a learned method: load its policy with "
-                             "uav_marl.policies.load_policy")
+                             "uav_marl.predictors.load_policy")
         return resolve(self.predictor)(self.make_params(params))
 
 

@@ -4,7 +4,7 @@ A *team predictor* (every heuristic) answers SB3's
 ``predict(knowledge, state=None, episode_start=None, deterministic=False) -> (actions, state)``
 with the team's ``TeamKnowledge`` as the observation and one action per UAV back, and is reset
 per episode with ``reset(config, seed)``. A *policy predictor* (a trained network,
-``uav_marl.policies.PolicyPredictor``) answers ``action_probabilities(observations, masks, state,
+``uav_marl.predictors.PolicyPredictor``) answers ``action_probabilities(observations, masks, state,
 episode_start) -> (probs, state)`` for any number of UAV rows at once; the rollout then picks the
 actions by the **action mode**, so K episodes of one learned method run in lockstep with one
 forward pass per step, and each episode's results equal its one-by-one run:

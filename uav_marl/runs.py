@@ -159,7 +159,7 @@ def check_train_params(algo: str, params: dict[str, Any] | None) -> TrainParams:
 # ---------------------------------------------------------------------------------- prediction
 def policy_predictor(model, algo: str, obs_size: int):
     """The policy of an SB3 model being trained (or loaded) as a batched harness predictor."""
-    from uav_marl.policies import PolicyPredictor
+    from uav_marl.predictors import PolicyPredictor
 
     channels = model.observation_space["obs"].shape[0]
     return PolicyPredictor(model.policy, algo, registry.get(algo).recurrent, obs_size, device=model.device,
