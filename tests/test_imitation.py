@@ -115,6 +115,23 @@ def test_critic_warmup_freezes_the_actor_only():
     assert all(p.requires_grad for p in model.policy.parameters())  # thawed when training ends
 
 
+@pytest.mark.parametrize("floor", [0.0, 0.5])
+def test_past_its_schedule_the_distillation_acts_only_above_a_floor(floor):
+    from uav_marl.imitation import DistillationCallback
+
+    params = TrainParams(**TINY, teacher="acmommt", distill_coef=1.0, distill_until=1, distill_floor=floor)
+    venv = make_training_env(SMALL, "mappo", params)  # labels every step with the teacher's action
+    model = build_model("mappo", venv, params, seed=0)
+    model.learn(params.n_envs * params.n_steps * SMALL.n_uavs)  # one rollout in the buffer
+    callback = DistillationCallback(1.0, 1, 1, SMALL.n_uavs, params.batch_size, floor=floor)
+    callback.init_callback(model)
+    callback.num_timesteps = 10**6  # far past distill_until
+    before = [p.detach().clone() for p in actor_parameters(model.policy)]
+    callback.on_rollout_end()
+    moved = any(not torch.equal(a, p) for a, p in zip(before, actor_parameters(model.policy)))
+    assert moved == (floor > 0)
+
+
 def test_kickstart_run_curve_starts_at_the_clone_and_distills(tmp_path):
     params = dict(TINY, teacher="acmommt", bc_episodes=6, bc_epochs=2, critic_warmup=16, distill_coef=1.0,
                   distill_until=10_000)
