@@ -107,3 +107,18 @@ def test_reset_options_and_bad_batch():
     for bad in (0, 1.5, True):
         with pytest.raises(ValueError, match="batch must be an integer >= 1"):
             World(config, bad)
+
+
+def test_step_refuses_actions_of_another_shape_or_range_and_views_are_read_only():
+    config = uav_marl.ScenarioConfig(width=6, height=4, n_uavs=2, n_targets=1, max_steps=5)
+    world = World(config, 2)
+    world.reset([0, 1])
+    for bad, needle in ((np.zeros(2, dtype=np.int64), r"shape \(2, 2\)"), (np.full((2, 2), -1), "in 0..8"),
+                        (np.full((2, 2), 9), "in 0..8")):
+        with pytest.raises(ValueError, match=needle):
+            world.step(bad)
+    assert world.t == 0
+    with pytest.raises(AttributeError):
+        world.copy(0).uav_positions = np.zeros((2, 2))  # a view: nothing is set on it
+    with pytest.raises(ValueError, match="read-only"):
+        world.adjacency[0, 0, 1] = True  # the neighbourhood's tables stay those of its adjacency

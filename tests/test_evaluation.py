@@ -318,3 +318,27 @@ def test_a_controller_returning_bad_actions_is_named_not_truncated(kind, tmp_pat
         assert not out.exists()  # no row written, no header left behind
     finally:
         registry.unregister("bad-actions")
+
+
+def test_fields_added_later_leave_a_models_params_tag_as_it_was(tmp_path):
+    """A model trained now (its params hold every TrainParams field) pools with the shipped seeds of
+    its configuration, trained before the imitation fields and the distillation floor existed."""
+    import dataclasses
+    import json
+
+    from uav_marl.harness import IMITATION_DEFAULTS, LATER_DEFAULTS, model_identity
+    from uav_marl.runs import TrainParams
+
+    defaults = dataclasses.asdict(TrainParams())
+    assert {k: defaults[k] for k in {**IMITATION_DEFAULTS, **LATER_DEFAULTS}} == {**IMITATION_DEFAULTS,
+                                                                                 **LATER_DEFAULTS}
+    for method in ("mappo-tuned", "mappo-kick"):
+        shipped = ev.default_models(method)[0]
+        info = json.loads(shipped.read_text())
+        now = dict(info, params={**defaults, **info["params"]})  # the same run with today's fields
+        path = tmp_path / f"{method}.json"
+        path.write_text(json.dumps(now))
+        assert model_identity(path)[0] == model_identity(shipped)[0]
+        changed = dict(now, params={**now["params"], "distill_floor": 0.25})
+        path.write_text(json.dumps(changed))
+        assert model_identity(path)[0] != model_identity(shipped)[0]

@@ -143,3 +143,23 @@ def test_a_shipped_model_of_each_algorithm_runs_through_the_harness(method):
                       for k in range(2)])
     assert [r["steps"] for r in rows] == [20, 20] and rows[0]["run"].startswith(models[0].stem + "@")
     assert rows[0]["params"].startswith("train-") and rows[0]["action_mode"] == "sample"
+
+
+def test_hooks_see_every_episode_across_batches():
+    """``on_step`` gets each episode's own copy, by its index in ``seeds``, after the reset and every
+    step, whatever batch it ran in; its last view is the episode's result."""
+    seeds, steps = [5, 6, 7], 4
+    seen: dict[int, list] = {}
+
+    def hook(k, world):
+        seen.setdefault(k, []).append((world.t, world.uav_positions.copy(), world.metrics()["exploration_rate"]))
+
+    rows = run_episodes(make_predictor("acmommt"), CONFIG, seeds, "acmommt", batch=2, steps=steps, on_step=hook)
+    assert sorted(seen) == [0, 1, 2]
+    for k, seed in enumerate(seeds):
+        assert [t for t, _, _ in seen[k]] == list(range(steps + 1))
+        assert seen[k][-1][2] == rows[k]["exploration_rate"]
+        alone = []
+        run_episodes(make_predictor("acmommt"), CONFIG, [seed], "acmommt", steps=steps,
+                     on_step=lambda _, world, alone=alone: alone.append(world.uav_positions.copy()))
+        np.testing.assert_array_equal(np.array([c for _, c, _ in seen[k]]), np.array(alone))

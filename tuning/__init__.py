@@ -1,1 +1,2 @@
-"""Optuna tuning of every method: samplers (``tuning.samplers``) and studies (``tuning.study``)."""
+"""Optuna tuning of every method: samplers (``tuning.samplers``), storage (``tuning.storage``),
+pruning (``tuning.pruning``) and studies (``tuning.study``)."""

@@ -38,7 +38,8 @@ class Neighbourhood:
     first use: ``weights`` (``fusion_weights``), ``table`` (``neighbour_table``) and ``two_hop``."""
 
     def __init__(self, adjacency: np.ndarray):
-        self.adjacency = _check_adjacency(adjacency)
+        self.adjacency = np.array(_check_adjacency(adjacency))  # its own, read-only: the tables stay its
+        self.adjacency.flags.writeable = False
         self._weights = self._table = self._two_hop = None
 
     @property

@@ -61,6 +61,25 @@ def params_tag(params: dict[str, Any] | None) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
+#: ``TrainParams`` fields added after models were shipped, at the values that train as before: a
+#: model's params tag leaves them out at those values, so a model trained now pools with the shipped
+#: seeds of its configuration. The imitation fields count only without a teacher; ``distill_floor``
+#: always (``tests/test_evaluation.py`` checks these are ``TrainParams``' defaults).
+IMITATION_DEFAULTS = {"teacher": None, "bc_episodes": 160, "bc_epochs": 8, "bc_batch_size": 512,
+                      "bc_learning_rate": 1e-3, "critic_warmup": 0, "distill_coef": 0.0, "distill_until": 200_000,
+                      "distill_epochs": 1}
+LATER_DEFAULTS = {"distill_floor": 0.0}
+
+
+def tagged_params(params: dict[str, Any]) -> dict[str, Any]:
+    """The part of a model's training parameters its params tag hashes (``IMITATION_DEFAULTS``,
+    ``LATER_DEFAULTS``)."""
+    out = {k: v for k, v in params.items() if not (k in LATER_DEFAULTS and v == LATER_DEFAULTS[k])}
+    if out.get("teacher") is None:
+        out = {k: v for k, v in out.items() if not (k in IMITATION_DEFAULTS and v == IMITATION_DEFAULTS[k])}
+    return out
+
+
 def model_identity(path: str | Path) -> tuple[str, str]:
     """``(params, run)`` columns of a learned model. ``params`` names the training configuration
     (``train-<hash of its TrainParams>``; an SB3 zip without its JSON: ``zip-<hash of the file>``),
@@ -72,7 +91,8 @@ def model_identity(path: str | Path) -> tuple[str, str]:
     if path.suffix == ".json":
         try:
             info = json.loads(path.read_text())
-            config = {**info["params"], **{f"scenario.{k}": v for k, v in (info.get("overrides") or {}).items()}}
+            config = {**tagged_params(info["params"]),
+                      **{f"scenario.{k}": v for k, v in (info.get("overrides") or {}).items()}}
             return "train-" + params_tag(config), f"{path.stem}@{str(info['sha256'])[:8]}"
         except (OSError, ValueError, KeyError, TypeError):
             return "model-unreadable", path.stem

@@ -58,7 +58,7 @@ class MethodSpec:
         sampler: entry point of ``sample(trial) -> dict`` for ``uav-marl tune`` (``None``: the
             method cannot be tuned; ``tune`` says so).
         predictor: heuristics: entry point of the controller class (``cls(params)``); learned
-            methods: ``None`` (the predictor is the trained policy, ``uav_marl.policies``).
+            methods: ``None`` (the predictor is the trained policy, ``uav_marl.predictors``).
         algorithm: learned: entry point of the SB3 algorithm class (PPO, RecurrentPPO).
         policy: learned: entry point of the SB3 policy class.
         centralised: learned: the critic reads the global state (MAPPO) instead of the window.
@@ -145,7 +145,7 @@ class MethodSpec:
         return {k: v for k, v in self.overrides.items() if k in OBSERVATION_FIELDS}
 
     def make_predictor(self, params: Mapping[str, Any] | None = None):
-        """A heuristic's controller (learned methods are loaded with ``uav_marl.policies``)."""
+        """A heuristic's controller (learned methods are loaded with ``uav_marl.predictors``)."""
         if self.learned:
             raise ValueError(f"{self.name} is a learned method: load its policy with "
                              "uav_marl.predictors.load_policy")

@@ -197,24 +197,24 @@ class _Hooks:
     on_frame: Callable | None
     render_agent: str | None
     render_caption: str | None
-    renderers: list = field(default_factory=list)
+    renderers: dict = field(default_factory=dict)  # copy -> its Renderer (one figure each), while a batch runs
 
     def after_step(self, world: World, first: int) -> None:
         """``on_step`` and ``on_frame`` for every copy of ``world`` (episodes ``first + b``)."""
         if self.on_step is None and self.on_frame is None:
             return
-        if self.on_frame is not None and not self.renderers:
-            from uav_marl.render import Renderer
-
-            self.renderers = [Renderer(world.copy(b), self.render_agent) for b in range(world.batch)]
         for b in range(world.batch):
             if self.on_step is not None:
                 self.on_step(first + b, world.copy(b))
             if self.on_frame is not None:
+                if b not in self.renderers:
+                    from uav_marl.render import Renderer
+
+                    self.renderers[b] = Renderer(world.copy(b), self.render_agent)
                 self.on_frame(first + b, self.renderers[b].draw(self.render_caption))
 
     def close(self) -> None:
-        self.renderers = []
+        self.renderers = {}
 
 
 def _team_predictors(predictor, n: int) -> list:

@@ -44,25 +44,29 @@ def limit_threads(threads: int | None = 1) -> int:
     return n
 
 
-#: glibc ``mallopt`` parameters: arrays below 32 MB come from the heap, and up to 256 MB of freed
+#: glibc ``mallopt`` parameters: arrays below 32 MB come from the heap, and up to 64 MB of freed
 #: heap stay in the process (the defaults adapt between 128 kB and 32 MB and trim above twice that).
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
-MALLOC_SETTINGS = {_M_MMAP_THRESHOLD: 32 << 20, _M_TRIM_THRESHOLD: 256 << 20}
+MALLOC_SETTINGS = {_M_MMAP_THRESHOLD: 32 << 20, _M_TRIM_THRESHOLD: 64 << 20}
+#: Set, these leave the allocator as the user configured it (``UAV_MARL_NO_MALLOPT=1``: as glibc has it).
+MALLOC_OPT_OUTS = ("UAV_MARL_NO_MALLOPT", "GLIBC_TUNABLES", "MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_")
 
 
 def hold_freed_memory() -> bool:
     """Keep freed memory in this process instead of returning it to the kernel after every step
-    (glibc ``mallopt``; elsewhere nothing). Returns whether the settings were applied."""
+    (glibc ``mallopt``; elsewhere, or where one of ``MALLOC_OPT_OUTS`` is set, nothing). Returns
+    whether the settings were applied."""
     import ctypes
     import sys
 
-    if not sys.platform.startswith("linux"):
+    if not sys.platform.startswith("linux") or any(os.environ.get(name) for name in MALLOC_OPT_OUTS):
         return False
     try:
         libc = ctypes.CDLL("libc.so.6")
-        return all(libc.mallopt(param, value) == 1 for param, value in MALLOC_SETTINGS.items())
+        applied = [libc.mallopt(param, value) == 1 for param, value in MALLOC_SETTINGS.items()]
     except (OSError, AttributeError):  # not glibc (musl has no mallopt)
         return False
+    return all(applied)
 
 
 def worker_initializer(threads: int = 1) -> None:

@@ -136,6 +136,7 @@ class World:
         self._heading = np.empty((self.batch, config.n_targets))
         self._fresh = np.empty((self.batch, config.n_targets, 2))
         self._noise = np.empty((self.batch, n, k))
+        self._actions_shape = (self.batch, n)
         self._eye = np.broadcast_to(np.eye(n, dtype=bool), (self.batch, n, n))
         self.t = 0
         #: Set to a dict to accumulate seconds per stage of ``step`` (benchmarks/bench_env.py).
@@ -184,6 +185,11 @@ class World:
         """Advance every copy one step with ``actions`` ``(B, n)`` (ints in 0..8), in
         ``docs/model.md``'s order. The stages hand their products on as arguments: nothing of one
         step outlives it but the world's state."""
+        if np.shape(actions) != self._actions_shape:
+            raise ValueError(f"actions must be an integer array of shape {self._actions_shape} (copies, UAVs), "
+                             f"got shape {np.shape(actions)}")
+        if actions.min() < 0 or actions.max() >= N_ACTIONS:
+            raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {actions.min()}..{actions.max()}")
         stage = self._stage if self.timings is not None else _call
         stage("motion", self._move, actions)
         sensed, detections = stage("sensing+detections", self._sense)
@@ -370,6 +376,8 @@ class WorldCopy:
     for this copy: ``observations()``, ``global_state()``, ``agent_states()``, ``probability()``,
     ``knowledge()`` and ``metrics()``. What the env, the renderer and per-step hooks read.
     """
+
+    __slots__ = ("parent", "index", "config")  # a view: the arrays are read from the world, never set here
 
     def __init__(self, world: World, b: int):
         self.parent, self.index, self.config = world, int(b), world.config  # parent: the whole World
