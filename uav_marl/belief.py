@@ -37,9 +37,13 @@ class Neighbourhood:
     """One (checked) adjacency and what eqs. (17), (20) and (22) derive from it, each computed on
     first use: ``weights`` (``fusion_weights``), ``table`` (``neighbour_table``) and ``two_hop``."""
 
-    def __init__(self, adjacency: np.ndarray):
-        self.adjacency = np.array(_check_adjacency(adjacency))  # its own, read-only: the tables stay its
-        self.adjacency.flags.writeable = False
+    def __init__(self, adjacency: np.ndarray, check: bool = True):
+        if check:  # (the world builds its adjacencies valid and read-only)
+            adjacency = _check_adjacency(adjacency)
+        if adjacency.flags.writeable:  # its own, read-only copy: the tables stay those of this adjacency
+            adjacency = adjacency.copy()
+            adjacency.setflags(write=False)
+        self.adjacency, self._key = adjacency, adjacency.tobytes()
         self._weights = self._table = self._two_hop = None
 
     @property
@@ -63,7 +67,7 @@ class Neighbourhood:
 
     def same(self, adjacency: np.ndarray) -> bool:
         """Whether ``adjacency`` equals this one (then this neighbourhood serves it)."""
-        return adjacency.shape == self.adjacency.shape and np.array_equal(adjacency, self.adjacency)
+        return adjacency.shape == self.adjacency.shape and adjacency.tobytes() == self._key
 
 
 def _neighbourhood(adjacency) -> Neighbourhood:

@@ -117,7 +117,7 @@ class UavSearchTrackEnv(ParallelEnv):
             if value != action or not 0 <= value < N_ACTIONS:
                 raise ValueError(f"action of {agent} must be an integer in 0..8, got {action!r}")
             act[self.agent_name_mapping[agent]] = value
-        self._world.step(act[None])
+        self._world.step(act[None], check=False)  # checked above
         observations = self._observations()
         rewards = dict(zip(self.agents, self._world.rewards[0].tolist()))
         terminations = dict.fromkeys(self.agents, False)
@@ -144,7 +144,7 @@ class UavSearchTrackEnv(ParallelEnv):
                              f"got {act.dtype} {act.shape}")
         if act.size and (act.min() < 0 or act.max() >= N_ACTIONS):
             raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {act.tolist()}")
-        self._world.step(act.astype(np.int64, copy=False)[None])
+        self._world.step(act.astype(np.int64, copy=False)[None], check=False)  # checked above
         if self.world.t >= self.config.max_steps:
             self.agents = []
         if self.render_mode == "human":

@@ -261,7 +261,7 @@ def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], metho
         episode_start[:] = False
         if hooks.on_batch_step is not None:
             hooks.on_batch_step(world, obs, actions)
-        world.step(actions)
+        world.step(actions, check=False)  # masked choices, or checked by check_team_actions above
         cells, targets = world.uav_positions, world.target_cells
         for k in range(len(seeds)):
             stats[k].update(cells[k], targets[k], world.rewards[k])

@@ -163,16 +163,15 @@ class World:
         self.target_observed_steps = np.zeros((b, c.n_targets), dtype=np.int64)
         self.local_exploration = np.zeros((b, n), dtype=np.float64)  # beta_i,t of eq. (37)
         self._uav_uav = batched_distance(self.uav_positions, self.uav_positions)
-        self._hood = belief.Neighbourhood(self._neighbours())
+        adjacency = self._neighbours()
+        adjacency.setflags(write=False)
+        self._hood = belief.Neighbourhood(adjacency, check=False)
         self.adjacency = self._hood.adjacency
         self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self._hood, self.shape)
         self.rewards = np.zeros((b, n), dtype=np.float64)
         self.reward_parts = (np.zeros((b, n)), np.zeros((b, n)), np.zeros((b, n)))  # r1, r2, r3 of the last step
         self.masks = self.tables.mask_table[self.uav_positions[..., 0], self.uav_positions[..., 1]]
-
-    @property
-    def target_cells(self) -> np.ndarray:
-        return np.floor(self.target_positions).astype(np.int64)
+        self.target_cells = np.floor(self.target_positions).astype(np.int64)  # the cells targets occupy
 
     def _neighbours(self) -> np.ndarray:
         """``N_i,t`` as a bool adjacency ``(B, n, n)`` with a true diagonal (``R_c = 0``: only it)."""
@@ -181,20 +180,26 @@ class World:
         return self._uav_uav <= self.config.comm_radius + 1e-9
 
     # ------------------------------------------------------------------ dynamics
-    def step(self, actions: np.ndarray) -> None:
+    def step(self, actions: np.ndarray, check: bool = True) -> None:
         """Advance every copy one step with ``actions`` ``(B, n)`` (ints in 0..8), in
-        ``docs/model.md``'s order. The stages hand their products on as arguments: nothing of one
-        step outlives it but the world's state."""
-        if np.shape(actions) != self._actions_shape:
-            raise ValueError(f"actions must be an integer array of shape {self._actions_shape} (copies, UAVs), "
-                             f"got shape {np.shape(actions)}")
-        if actions.min() < 0 or actions.max() >= N_ACTIONS:
-            raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {actions.min()}..{actions.max()}")
+        ``docs/model.md``'s order; ``check=False`` skips the test of the actions' shape and range
+        (for callers that made it already, as the env does). The stages hand their products on as
+        arguments: nothing of one step outlives it but the world's state."""
+        if check:
+            self.check_actions(actions)
         stage = self._stage if self.timings is not None else _call
         stage("motion", self._move, actions)
         sensed, detections = stage("sensing+detections", self._sense)
         refresh = stage("belief update+fusion", self._update_maps, sensed, detections)
         stage("metrics+rewards", self._score, refresh)
+
+    def check_actions(self, actions: np.ndarray) -> None:
+        """A ``ValueError`` unless ``actions`` is ``(B, n)`` with every value in 0..8."""
+        if np.shape(actions) != self._actions_shape:
+            raise ValueError(f"actions must be an integer array of shape {self._actions_shape} (copies, UAVs), "
+                             f"got shape {np.shape(actions)}")
+        if actions.min() < 0 or actions.max() >= N_ACTIONS:
+            raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {actions.min()}..{actions.max()}")
 
     def _stage(self, name: str, part, *args):
         """``part(*args)``, its seconds added to ``timings[name]`` (benchmarks/bench_env.py's split)."""
@@ -239,6 +244,7 @@ class World:
         np.abs(new, out=new)
         np.subtract(2.0 * size, new, out=new, where=new >= size)  # reflect at the far borders
         self.target_positions = np.minimum(new, self.tables.upper, out=new)
+        self.target_cells = np.floor(self.target_positions).astype(np.int64)
 
     def _sense(self) -> tuple[np.ndarray, np.ndarray]:
         """2-3. Sensing areas ``S_i,t`` and neighbours ``N_i,t`` from the new positions, then the
@@ -255,8 +261,9 @@ class World:
         sensed = sensed[:, :, pad : pad + w, pad : pad + h]
         self._uav_uav = batched_distance(self.uav_positions, self.uav_positions)
         adjacency = self._neighbours()
+        adjacency.setflags(write=False)  # the world's own: the neighbourhood need not copy it
         if not self._hood.same(adjacency):  # what the fusion derives from it, reused while it holds
-            self._hood = belief.Neighbourhood(adjacency)
+            self._hood = belief.Neighbourhood(adjacency, check=False)
         self.adjacency = self._hood.adjacency
         target_cells = self.target_cells
         occupied = np.zeros((self.batch, wp, hp), dtype=bool)
@@ -364,15 +371,16 @@ class World:
 
 
 #: The per-copy arrays a ``WorldCopy`` reads (copy ``b`` of each).
-COPY_ARRAYS = ("uav_positions", "target_positions", "waypoints", "log_odds", "search_status", "coverage",
-               "target_observed_steps", "local_exploration", "adjacency", "uav_locations", "rewards", "masks")
+COPY_ARRAYS = ("uav_positions", "target_positions", "target_cells", "waypoints", "log_odds", "search_status",
+               "coverage", "target_observed_steps", "local_exploration", "adjacency", "uav_locations", "rewards",
+               "masks")
 
 
 class WorldCopy:
     """Copy ``b`` of a ``World`` read as one episode (a view: it follows the world as it steps).
 
     Every array of ``COPY_ARRAYS`` without the copy axis (``uav_positions`` ``(n, 2)``, maps
-    ``(n, W, H)``, ...), ``t``, ``config``, ``target_cells``, ``reward_parts``, and the world's views
+    ``(n, W, H)``, ...), ``t``, ``config``, ``reward_parts``, and the world's views
     for this copy: ``observations()``, ``global_state()``, ``agent_states()``, ``probability()``,
     ``knowledge()`` and ``metrics()``. What the env, the renderer and per-step hooks read.
     """
@@ -398,10 +406,6 @@ class WorldCopy:
     @timings.setter
     def timings(self, value: dict[str, float] | None) -> None:
         self.parent.timings = value
-
-    @property
-    def target_cells(self) -> np.ndarray:
-        return np.floor(self.target_positions).astype(np.int64)
 
     @property
     def reward_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
