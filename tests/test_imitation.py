@@ -132,6 +132,63 @@ def test_past_its_schedule_the_distillation_acts_only_above_a_floor(floor):
     assert moved == (floor > 0)
 
 
+def test_in_the_dagger_phase_only_the_distillation_moves_the_actor():
+    """Actor frozen for PPO (as in the critic warm-up): the distillation still moves it and leaves
+    it frozen; from rollouts ending at or before its ``start`` nothing is distilled."""
+    from uav_marl.imitation import DistillationCallback, set_actor_trainable
+
+    params = TrainParams(**TINY, teacher="acmommt", distill_coef=1.0, dagger_until=10**6)
+    venv = make_training_env(SMALL, "mappo", params)
+    model = build_model("mappo", venv, params, seed=0)
+    model.learn(params.n_envs * params.n_steps * SMALL.n_uavs)  # one rollout in the buffer
+    set_actor_trainable(model.policy, False)
+    for start, expect_moved in ((10**6, False), (0, True)):
+        callback = DistillationCallback(1.0, 10**7, 1, SMALL.n_uavs, params.batch_size, start=start)
+        callback.init_callback(model)
+        callback.num_timesteps = 1000 * SMALL.n_uavs
+        before = [p.detach().clone() for p in actor_parameters(model.policy)]
+        callback.on_rollout_end()
+        moved = any(not torch.equal(a, p) for a, p in zip(before, actor_parameters(model.policy)))
+        assert moved == expect_moved
+        assert not any(p.requires_grad for p in actor_parameters(model.policy))
+
+
+@pytest.mark.parametrize("dagger_until", [0, 32])
+def test_a_dagger_phase_keeps_ppo_off_the_actor(tmp_path, dagger_until):
+    """Each PPO update (between one rollout's end, after the distillation, and the next rollout)
+    leaves the actor alone in the DAgger phase and moves it after; the distillation moves it in both."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Watch(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.snapshot, self.ppo_moved, self.distilled = None, [], []
+
+        def _on_step(self):
+            return True
+
+        def _on_rollout_start(self):
+            if self.snapshot is not None:
+                now = actor_parameters(self.model.policy)
+                self.ppo_moved.append(any(not torch.equal(a, p) for a, p in zip(self.snapshot, now)))
+
+        def _on_rollout_end(self):
+            self.snapshot = [p.detach().clone() for p in actor_parameters(self.model.policy)]
+            self.distilled.append(self.logger.name_to_value["imitation/distill_weight"] > 0)
+
+    params = dict(TINY, teacher="acmommt", bc_episodes=2, bc_epochs=1, distill_coef=1.0, distill_until=10_000,
+                  dagger_until=dagger_until)
+    spec = RunSpec("mappo", "train", seed=0, timesteps=64, out=str(tmp_path), params=params, eval_every=10**6,
+                   eval_episodes=1, final_eval_episodes=1, checkpoint_every=10**6, overrides=dict(max_steps=8))
+    watch = Watch()
+    train(spec, progress=False, callbacks=[watch])
+    assert watch.distilled == [True] * 4  # 4 rollouts of 16 environment steps
+    # rollouts ending at 16 and 32 are in the phase; the last update runs after the last rollout
+    expected = [dagger_until < 16, dagger_until < 32, True] if dagger_until else [True] * 3
+    assert watch.ppo_moved == expected
+    assert json.loads((spec.directory / "policy.json").read_text())["params"]["dagger_until"] == dagger_until
+
+
 def test_kickstart_run_curve_starts_at_the_clone_and_distills(tmp_path):
     params = dict(TINY, teacher="acmommt", bc_episodes=6, bc_epochs=2, critic_warmup=16, distill_coef=1.0,
                   distill_until=10_000)

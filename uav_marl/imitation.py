@@ -215,7 +215,8 @@ def actor_parameters(policy):
 class CriticWarmupCallback(BaseCallback):
     """The actor's parameters are frozen in every update whose rollout ends at or before
     ``env_steps`` environment steps: PPO's value loss fits the critic, the policy does not move.
-    (With IPPO's shared window extractor only the value head is fitted then.)"""
+    (With IPPO's shared window extractor only the value head is fitted then.) The freeze is PPO's
+    only: a ``DistillationCallback`` past its own ``start`` still moves the actor (DAgger)."""
 
     def __init__(self, env_steps: int, n_uavs: int):
         super().__init__()
@@ -228,14 +229,17 @@ class CriticWarmupCallback(BaseCallback):
     def _on_rollout_end(self) -> None:
         frozen = self.num_timesteps // self.n_uavs <= self.warmup
         if frozen != self.frozen:
-            for p in actor_parameters(self.model.policy):
-                p.requires_grad_(not frozen)
+            set_actor_trainable(self.model.policy, not frozen)
             self.frozen = frozen
         self.logger.record("imitation/actor_frozen", float(frozen))
 
     def _on_training_end(self) -> None:
-        for p in actor_parameters(self.model.policy):
-            p.requires_grad_(True)
+        set_actor_trainable(self.model.policy, True)
+
+
+def set_actor_trainable(policy, trainable: bool) -> None:
+    for p in actor_parameters(policy):
+        p.requires_grad_(trainable)
 
 
 def distill_weight(coef: float, until: int, env_steps: int, floor: float = 0.0) -> float:
@@ -248,24 +252,36 @@ class DistillationCallback(BaseCallback):
     """After each rollout (before PPO's update on it): ``epochs`` passes over the rollout buffer
     minimising ``w(t) * CE(teacher action | learner's state)`` with the model's own optimizer and
     gradient clip, ``w(t) = distill_weight(coef, until, t, floor)``; logs the weight, the cross-entropy and
-    the learner's agreement with the teacher (``imitation/*`` in SB3's logger)."""
+    the learner's agreement with the teacher (``imitation/*`` in SB3's logger). Nothing is distilled
+    from rollouts ending at or before ``start`` environment steps (the critic warm-up holds the clone);
+    after it the passes move the actor even while PPO's update is kept off it (DAgger)."""
 
-    def __init__(self, coef: float, until: int, epochs: int, n_uavs: int, batch_size: int, floor: float = 0.0):
+    def __init__(self, coef: float, until: int, epochs: int, n_uavs: int, batch_size: int, floor: float = 0.0,
+                 start: int = 0):
         super().__init__()
         self.coef, self.until, self.epochs, self.floor = float(coef), int(until), int(epochs), float(floor)
-        self.n_uavs, self.batch_size = int(n_uavs), int(batch_size)
+        self.n_uavs, self.batch_size, self.start = int(n_uavs), int(batch_size), int(start)
 
     def _on_step(self) -> bool:
         return True
 
     def _on_rollout_end(self) -> None:
         policy, buffer = self.model.policy, self.model.rollout_buffer
-        weight = distill_weight(self.coef, self.until, self.num_timesteps // self.n_uavs, self.floor)
-        if not any(p.requires_grad for p in actor_parameters(policy)):
-            weight = 0.0  # the critic warm-up holds the actor where it is
+        env_steps = self.num_timesteps // self.n_uavs
+        weight = distill_weight(self.coef, self.until, env_steps, self.floor) if env_steps > self.start else 0.0
         self.logger.record("imitation/distill_weight", weight)
         if weight <= 0:
             return
+        frozen = not any(p.requires_grad for p in actor_parameters(policy))  # PPO's update is kept off it
+        if frozen:
+            set_actor_trainable(policy, True)
+        try:
+            self._distill(policy, buffer, weight)
+        finally:
+            if frozen:
+                set_actor_trainable(policy, False)
+
+    def _distill(self, policy, buffer, weight: float) -> None:
         recurrent = is_recurrent(policy)
         policy.set_training_mode(True)
         losses, agreement = [], []

@@ -184,15 +184,16 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
                disable=not progress)
     evaluation = evaluation_class(spec, config, curve_path, start_steps, **(evaluation_kwargs or {}))
     safeguards = []
-    if params.critic_warmup:  # first, so the actor is thawed before the distillation's first pass
+    if params.critic_warmup or params.dagger_until:  # first: it decides whether PPO moves the actor
         from uav_marl.imitation import CriticWarmupCallback
 
-        safeguards.append(CriticWarmupCallback(params.critic_warmup, n_uavs))
+        safeguards.append(CriticWarmupCallback(max(params.critic_warmup, params.dagger_until), n_uavs))
     if params.distills:
         from uav_marl.imitation import DistillationCallback
 
         safeguards.append(DistillationCallback(params.distill_coef, params.distill_until, params.distill_epochs,
-                                               n_uavs, params.batch_size, params.distill_floor))
+                                               n_uavs, params.batch_size, params.distill_floor,
+                                               start=params.critic_warmup))
     callback = CallbackList([ProgressCallback(spec, config, bar), RolloutCurveCallback(spec, config, curve_path),
                              evaluation, CheckpointCallback(spec, config, start_steps), *safeguards, *callbacks])
     # Whole rollouts: SB3 stops after the rollout that reaches the budget; ask for exactly that.

@@ -311,6 +311,13 @@ KICK_FLOOR = {**KICK, "distill_until": 200_000, "distill_floor": 0.5}
 register("mappo-kick-aco-floor", variant_of="mappo-bc-aco", defaults=KICK_FLOOR, timesteps=400_000, cost=4.0,
          sampler="tuning.samplers:sample_kick_params",
          description="mappo-kick-aco with the distillation to ACO kept at a floor of 0.5 (beyond the paper)")
+# DAgger (Ross et al. 2011) from the clone: the learner acts, ACO labels its states, and only the
+# distillation moves the actor (PPO fits the critic alone); no reinforcement learning of the actor.
+DAGGER = {**KICK, "learning_rate": 3e-4, "critic_warmup": 0, "distill_floor": KICK["distill_coef"],
+          "dagger_until": 10**9}
+register("mappo-dagger-aco", variant_of="mappo-bc-aco", defaults=DAGGER, timesteps=100_000, cost=1.0,
+         sampler="tuning.samplers:sample_kick_params",
+         description="mappo-bc-aco, then DAgger on ACO's actions in the learner's own states (beyond the paper)")
 
 
 class PluginError(ImportError):

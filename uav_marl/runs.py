@@ -70,6 +70,11 @@ class TrainParams:
         distill_floor: the weight from ``distill_until`` on (0: the distillation stops; above 0 the
             learner stays tied to its teacher for the whole run); at most ``distill_coef``.
         distill_epochs: distillation passes over each rollout.
+        dagger_until: up to this environment step (the rollouts after the critic warm-up that end
+            at or before it) only the distillation moves the actor: PPO's update fits the critic and
+            leaves the actor where it is, so the policy learns the teacher's actions in its own
+            states (DAgger, Ross et al. 2011); PPO moves it too after that step. ``dagger_until >=``
+            the run's steps: DAgger only. 0: no such phase.
     """
 
     learning_rate: float = 5e-4
@@ -100,6 +105,7 @@ class TrainParams:
     distill_until: int = 200_000
     distill_epochs: int = 1
     distill_floor: float = 0.0
+    dagger_until: int = 0
 
     def __post_init__(self):
         positive = ("learning_rate", "n_envs", "n_steps", "batch_size", "n_epochs", "features_dim",
@@ -122,8 +128,8 @@ class TrainParams:
                      "distill_epochs"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"train parameter {name} must be > 0, got {getattr(self, name)!r}")
-        if self.critic_warmup < 0 or self.distill_coef < 0:
-            raise ValueError("train parameters: critic_warmup and distill_coef must be >= 0")
+        if self.critic_warmup < 0 or self.distill_coef < 0 or self.dagger_until < 0:
+            raise ValueError("train parameters: critic_warmup, distill_coef and dagger_until must be >= 0")
         if not 0 <= self.distill_floor <= self.distill_coef:
             raise ValueError(f"train parameter distill_floor must be in [0, distill_coef = {self.distill_coef!r}], "
                              f"got {self.distill_floor!r}")
@@ -134,6 +140,8 @@ class TrainParams:
                                  f"got {self.teacher!r}")
         elif self.distill_coef > 0:
             raise ValueError("train parameter distill_coef > 0 needs a teacher")
+        if self.dagger_until > 0 and not self.distills:
+            raise ValueError("train parameter dagger_until needs the distillation (a teacher and distill_coef > 0)")
 
     @property
     def distills(self) -> bool:
