@@ -109,6 +109,24 @@ def test_a_variant_is_one_registration_over_its_base(variant):
     assert (run.width, run.n_uavs, run.n_targets) == (30, 4, 15) and train.n_targets == 3
 
 
+@pytest.mark.parametrize("name", [n for n in registry.names() if registry.get(n).sampler is not None])
+def test_every_sampler_draws_parameters_its_method_accepts(name):
+    """Ten random trials of the method's search space, laid over its defaults, build its parameter
+    class (and re-derive from the trial's values, as ``tune`` replays a finished trial)."""
+    import optuna
+
+    from tuning.samplers import params_of
+
+    spec = registry.get(name)
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    for _ in range(10):
+        trial = study.ask()
+        values = spec.sample(trial)
+        spec.make_params(values)
+        study.tell(trial, 0.0)
+        assert params_of(study.trials[-1], name) == values
+
+
 def test_bad_registrations_are_refused():
     with pytest.raises(TypeError, match="method 'x3': overrides: .*tracking_rewards"):
         registry.register("x3", variant_of="mappo", overrides={"tracking_rewards": "shared"})

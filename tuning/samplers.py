@@ -43,7 +43,8 @@ def sample_bc_params(trial: optuna.Trial) -> dict[str, Any]:
 
 def sample_kick_params(trial: optuna.Trial) -> dict[str, Any]:
     """Fine-tuning a cloned policy: PPO's step size and clip, the critic warm-up, the distillation
-    weight and its schedule, down to a floor (the cloning itself keeps its defaults)."""
+    weight and its schedule, down to a floor, a DAgger phase first (the cloning itself keeps its
+    defaults)."""
     coef = trial.suggest_float("distill_coef", 0.01, 3.0, log=True)
     return {
         "learning_rate": trial.suggest_float("learning_rate", 3e-5, 5e-4, log=True),
@@ -53,6 +54,17 @@ def sample_kick_params(trial: optuna.Trial) -> dict[str, Any]:
         "distill_coef": coef,
         "distill_until": trial.suggest_categorical("distill_until", [50_000, 100_000, 300_000, 1_000_000]),
         "distill_floor": coef * trial.suggest_float("distill_floor_fraction", 0.0, 1.0),
+        "dagger_until": trial.suggest_categorical("dagger_until", [0, 50_000, 100_000]),
+    }
+
+
+def sample_dagger_params(trial: optuna.Trial) -> dict[str, Any]:
+    """DAgger from the clone (only the distillation moves the actor): the cloning, the step size
+    (the model's optimizer, shared with the critic) and the passes over each rollout."""
+    return {
+        **sample_bc_params(trial),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 1e-3, log=True),
+        "distill_epochs": trial.suggest_int("distill_epochs", 1, 10),
     }
 
 

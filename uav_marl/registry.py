@@ -313,10 +313,12 @@ register("mappo-kick-aco-floor", variant_of="mappo-bc-aco", defaults=KICK_FLOOR,
          description="mappo-kick-aco with the distillation to ACO kept at a floor of 0.5 (beyond the paper)")
 # DAgger (Ross et al. 2011) from the clone: the learner acts, ACO labels its states, and only the
 # distillation moves the actor (PPO fits the critic alone); no reinforcement learning of the actor.
-DAGGER = {**KICK, "learning_rate": 3e-4, "critic_warmup": 0, "distill_floor": KICK["distill_coef"],
-          "dagger_until": 10**9}
+# 640 demonstration episodes (pilots on validation seeds: held-out agreement 0.89-0.90 against
+# 0.85-0.86 from 160; ``results/kickstart/README.md``).
+DAGGER = {**KICK, "bc_episodes": 640, "learning_rate": 3e-4, "critic_warmup": 0,
+          "distill_floor": KICK["distill_coef"], "dagger_until": 10**9}
 register("mappo-dagger-aco", variant_of="mappo-bc-aco", defaults=DAGGER, timesteps=100_000, cost=1.0,
-         sampler="tuning.samplers:sample_kick_params",
+         sampler="tuning.samplers:sample_dagger_params",
          description="mappo-bc-aco, then DAgger on ACO's actions in the learner's own states (beyond the paper)")
 
 
