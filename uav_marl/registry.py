@@ -320,6 +320,17 @@ DAGGER = {**KICK, "bc_episodes": 640, "learning_rate": 3e-4, "critic_warmup": 0,
 register("mappo-dagger-aco", variant_of="mappo-bc-aco", defaults=DAGGER, timesteps=100_000, cost=1.0,
          sampler="tuning.samplers:sample_dagger_params",
          description="mappo-bc-aco, then DAgger on ACO's actions in the learner's own states (beyond the paper)")
+# Then PPO: DAgger for 10^5 steps (the critic fitted meanwhile), then PPO at DAgger's step size
+# with the distillation weight falling to a floor of 0.5 at 3x10^5 steps, on a training reward that
+# pays exploration ten times as much (w_explore 10). On mappo-tuned's reward the refresh term is
+# about 2% of a teacher's return (ACO: tracking 491, refresh 10.8, overlap -49 per UAV and episode),
+# and PPO on it trades exploration for observation (``results/kickstart/README.md``); at 10 it is
+# about a fifth.
+DAGGER_KICK = {**DAGGER, "dagger_until": 100_000, "distill_until": 300_000, "distill_floor": 0.5}
+register("mappo-dagger-kick-aco", variant_of="mappo-dagger-aco", defaults=DAGGER_KICK, overrides={"w_explore": 10.0},
+         timesteps=300_000, cost=3.0, sampler="tuning.samplers:sample_kick_params",
+         description="mappo-dagger-aco, then PPO with a distillation floor on a reward paying exploration "
+                     "ten times (beyond the paper)")
 
 
 class PluginError(ImportError):
