@@ -249,6 +249,10 @@ def test_bad_imitation_parameters_are_named():
         TrainParams(distill_coef=0.5)
     with pytest.raises(ValueError, match="bc_episodes"):
         TrainParams(teacher="aco", bc_episodes=0)
+    with pytest.raises(ValueError, match="dagger_until needs the distillation"):
+        TrainParams(teacher="aco", dagger_until=1000)  # distill_coef 0: nothing would move the actor
+    with pytest.raises(ValueError, match="dagger_until must be >= 0"):
+        TrainParams(teacher="aco", distill_coef=1.0, dagger_until=-1)
     with pytest.raises(ValueError, match="timesteps"):
         registry.MethodSpec(name="x", kind="learned", params="a:b", sampler="a:b", algorithm="a:b", policy="a:b",
                             timesteps=-1)
