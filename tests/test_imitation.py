@@ -132,14 +132,15 @@ def test_past_its_schedule_the_distillation_acts_only_above_a_floor(floor):
     assert moved == (floor > 0)
 
 
-def test_in_the_dagger_phase_only_the_distillation_moves_the_actor():
+@pytest.mark.parametrize("algo", ["mappo", "rmappo"])
+def test_in_the_dagger_phase_only_the_distillation_moves_the_actor(algo):
     """Actor frozen for PPO (as in the critic warm-up): the distillation still moves it and leaves
     it frozen; from rollouts ending at or before its ``start`` nothing is distilled."""
     from uav_marl.imitation import DistillationCallback, set_actor_trainable
 
-    params = TrainParams(**TINY, teacher="acmommt", distill_coef=1.0, dagger_until=10**6)
-    venv = make_training_env(SMALL, "mappo", params)
-    model = build_model("mappo", venv, params, seed=0)
+    params = TrainParams(**TINY, teacher="acmommt", distill_coef=1.0, distill_floor=1.0, dagger_until=10**6)
+    venv = make_training_env(SMALL, algo, params)
+    model = build_model(algo, venv, params, seed=0)
     model.learn(params.n_envs * params.n_steps * SMALL.n_uavs)  # one rollout in the buffer
     set_actor_trainable(model.policy, False)
     for start, expect_moved in ((10**6, False), (0, True)):
@@ -150,42 +151,45 @@ def test_in_the_dagger_phase_only_the_distillation_moves_the_actor():
         callback.on_rollout_end()
         moved = any(not torch.equal(a, p) for a, p in zip(before, actor_parameters(model.policy)))
         assert moved == expect_moved
-        assert not any(p.requires_grad for p in actor_parameters(model.policy))
+        assert not any(p.requires_grad or p.grad is not None for p in actor_parameters(model.policy))
 
 
-@pytest.mark.parametrize("dagger_until", [0, 32])
-def test_a_dagger_phase_keeps_ppo_off_the_actor(tmp_path, dagger_until):
-    """Each PPO update (between one rollout's end, after the distillation, and the next rollout)
-    leaves the actor alone in the DAgger phase and moves it after; the distillation moves it in both."""
+@pytest.mark.parametrize("warmup, dagger_until", [(0, 0), (0, 32), (16, 48)])
+def test_a_dagger_phase_keeps_ppo_off_the_actor(tmp_path, warmup, dagger_until):
+    """Rollouts of 16 environment steps: nothing is distilled from those ending in the critic
+    warm-up, the distillation moves the actor after it; each PPO update (between one rollout's end,
+    after the distillation, and the next rollout) leaves the actor alone up to ``dagger_until`` and
+    moves it after."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Watch(BaseCallback):
         def __init__(self):
             super().__init__()
-            self.snapshot, self.ppo_moved, self.distilled = None, [], []
+            self.snapshot, self.ppo_moved, self.distilled, self.distill_moved = None, [], [], []
 
         def _on_step(self):
             return True
 
         def _on_rollout_start(self):
+            now = [p.detach().clone() for p in actor_parameters(self.model.policy)]
             if self.snapshot is not None:
-                now = actor_parameters(self.model.policy)
                 self.ppo_moved.append(any(not torch.equal(a, p) for a, p in zip(self.snapshot, now)))
+            self.start = now
 
-        def _on_rollout_end(self):
+        def _on_rollout_end(self):  # after the safeguards' own rollout-end (they come first)
             self.snapshot = [p.detach().clone() for p in actor_parameters(self.model.policy)]
             self.distilled.append(self.logger.name_to_value["imitation/distill_weight"] > 0)
+            self.distill_moved.append(any(not torch.equal(a, p) for a, p in zip(self.start, self.snapshot)))
 
     params = dict(TINY, teacher="acmommt", bc_episodes=2, bc_epochs=1, distill_coef=1.0, distill_until=10_000,
-                  dagger_until=dagger_until)
+                  critic_warmup=warmup, dagger_until=dagger_until)
     spec = RunSpec("mappo", "train", seed=0, timesteps=64, out=str(tmp_path), params=params, eval_every=10**6,
                    eval_episodes=1, final_eval_episodes=1, checkpoint_every=10**6, overrides=dict(max_steps=8))
     watch = Watch()
     train(spec, progress=False, callbacks=[watch])
-    assert watch.distilled == [True] * 4  # 4 rollouts of 16 environment steps
-    # rollouts ending at 16 and 32 are in the phase; the last update runs after the last rollout
-    expected = [dagger_until < 16, dagger_until < 32, True] if dagger_until else [True] * 3
-    assert watch.ppo_moved == expected
+    ends = [16, 32, 48, 64]  # environment steps at each rollout's end
+    assert watch.distilled == [t > warmup for t in ends] == watch.distill_moved
+    assert watch.ppo_moved == [t > max(warmup, dagger_until) for t in ends[:3]]  # the last update: after the run
     assert json.loads((spec.directory / "policy.json").read_text())["params"]["dagger_until"] == dagger_until
 
 
@@ -253,6 +257,10 @@ def test_bad_imitation_parameters_are_named():
         TrainParams(teacher="aco", dagger_until=1000)  # distill_coef 0: nothing would move the actor
     with pytest.raises(ValueError, match="dagger_until must be >= 0"):
         TrainParams(teacher="aco", distill_coef=1.0, dagger_until=-1)
+    with pytest.raises(ValueError, match="dagger_until must be 0 or above critic_warmup"):
+        TrainParams(teacher="aco", distill_coef=1.0, critic_warmup=1000, dagger_until=1000)
+    with pytest.raises(ValueError, match="nothing would move the actor"):
+        TrainParams(teacher="aco", distill_coef=1.0, distill_until=1000, dagger_until=2000)
     with pytest.raises(ValueError, match="timesteps"):
         registry.MethodSpec(name="x", kind="learned", params="a:b", sampler="a:b", algorithm="a:b", policy="a:b",
                             timesteps=-1)

@@ -20,7 +20,12 @@ safeguards that let reinforcement learning improve on the clone instead of forge
   ``distill_floor`` (default 0) at ``distill_until`` environment steps: kickstarting (Schmitt et al.
   2018) with the distillation as an auxiliary phase (as in PPG) on the model's own optimizer, so
   SB3's ``train`` is used as it is. A floor above 0 keeps the learner tied to its teacher for the
-  whole run (a regularised fine-tuning, as the KL-to-prior terms of the literature).
+  whole run (a regularised fine-tuning, as the KL-to-prior terms of the literature). It starts
+  after the critic warm-up (``start``).
+- DAgger (Ross et al. 2011, ``TrainParams.dagger_until``): the warm-up's freeze is held past the
+  warm-up up to ``dagger_until``, while the distillation passes (which thaw the actor for
+  themselves) go on: the actor learns the teacher's actions in its own states, PPO fits the critic
+  (with IPPO's shared window extractor, the value head over an extractor the distillation moves).
 
 ``uav_marl.learning.train`` runs all of it when ``TrainParams.teacher`` is set.
 """
@@ -238,8 +243,12 @@ class CriticWarmupCallback(BaseCallback):
 
 
 def set_actor_trainable(policy, trainable: bool) -> None:
+    """Freeze or thaw the actor; a frozen actor also drops its gradients, so no optimizer step
+    (Adam's momentum included) can move it whatever the caller's ``zero_grad`` does."""
     for p in actor_parameters(policy):
         p.requires_grad_(trainable)
+        if not trainable:
+            p.grad = None
 
 
 def distill_weight(coef: float, until: int, env_steps: int, floor: float = 0.0) -> float:

@@ -73,8 +73,9 @@ class TrainParams:
         dagger_until: up to this environment step (the rollouts after the critic warm-up that end
             at or before it) only the distillation moves the actor: PPO's update fits the critic and
             leaves the actor where it is, so the policy learns the teacher's actions in its own
-            states (DAgger, Ross et al. 2011); PPO moves it too after that step. ``dagger_until >=``
-            the run's steps: DAgger only. 0: no such phase.
+            states (DAgger, Ross et al. 2011); PPO moves it too after that step. At or past the
+            run's last rollout: DAgger only. 0: no such phase. In the phase only the learning rate
+            sets the step: Adam ignores the distillation weight's scale when it is the actor's only loss.
     """
 
     learning_rate: float = 5e-4
@@ -140,8 +141,15 @@ class TrainParams:
                                  f"got {self.teacher!r}")
         elif self.distill_coef > 0:
             raise ValueError("train parameter distill_coef > 0 needs a teacher")
-        if self.dagger_until > 0 and not self.distills:
-            raise ValueError("train parameter dagger_until needs the distillation (a teacher and distill_coef > 0)")
+        if self.dagger_until > 0:
+            if not self.distills:
+                raise ValueError("train parameter dagger_until needs the distillation (a teacher and distill_coef > 0)")
+            if self.dagger_until <= self.critic_warmup:
+                raise ValueError(f"train parameter dagger_until must be 0 or above critic_warmup = "
+                                 f"{self.critic_warmup!r} (the DAgger phase follows the warm-up), got {self.dagger_until!r}")
+            if self.dagger_until > self.distill_until and self.distill_floor == 0:
+                raise ValueError(f"train parameter dagger_until = {self.dagger_until!r} is past distill_until = "
+                                 f"{self.distill_until!r} with distill_floor 0: nothing would move the actor there")
 
     @property
     def distills(self) -> bool:
