@@ -146,7 +146,8 @@ class TrainParams:
                 raise ValueError("train parameter dagger_until needs the distillation (a teacher and distill_coef > 0)")
             if self.dagger_until <= self.critic_warmup:
                 raise ValueError(f"train parameter dagger_until must be 0 or above critic_warmup = "
-                                 f"{self.critic_warmup!r} (the DAgger phase follows the warm-up), got {self.dagger_until!r}")
+                                 f"{self.critic_warmup!r} (the DAgger phase follows the warm-up), "
+                                 f"got {self.dagger_until!r}")
             if self.dagger_until > self.distill_until and self.distill_floor == 0:
                 raise ValueError(f"train parameter dagger_until = {self.dagger_until!r} is past distill_until = "
                                  f"{self.distill_until!r} with distill_floor 0: nothing would move the actor there")
