@@ -165,7 +165,8 @@ def test_a_dagger_phase_keeps_ppo_off_the_actor(tmp_path, warmup, dagger_until):
     class Watch(BaseCallback):
         def __init__(self):
             super().__init__()
-            self.snapshot, self.ppo_moved, self.distilled, self.distill_moved = None, [], [], []
+            self.start, self.snapshot = None, None  # the actor at the rollout's start / end
+            self.ppo_moved, self.distilled, self.distill_moved = [], [], []
 
         def _on_step(self):
             return True
