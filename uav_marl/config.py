@@ -18,10 +18,10 @@ import numpy as np
 TARGET_MOTIONS = ("random_walk", "random_waypoint")
 #: Reward variants beyond the paper; the first of each is the paper's (the default).
 TRACKING_REWARDS = ("per_uav", "shared")
-EXPLORATION_REWARDS = ("difference", "refresh")
+EXPLORATION_REWARDS = ("difference", "refresh", "coverage")
 #: Fields that shape what a UAV observes: the only ones of a method's training variant that also
 #: apply when it is evaluated (its network is built for them); the world is the scenario's.
-OBSERVATION_FIELDS = ("obs_size", "obs_summary")
+OBSERVATION_FIELDS = ("obs_size", "obs_summary", "obs_clock")
 REAL_FIELDS = ("p_detect", "p_false_alarm", "sensing_radius", "comm_radius", "decay", "w_track", "w_explore",
                "w_overlap", "target_speed")
 #: Sizes beyond these cannot fit this suite's dense per-UAV maps on an ordinary machine.
@@ -61,10 +61,20 @@ class ScenarioConfig:
         exploration_reward: beyond the paper. ``"difference"`` (the paper's (36): ``w2`` times the
             change of the UAV's mean search status; it telescopes to at most ``w2`` per episode) or
             ``"refresh"`` (each step, ``w2`` times the mean staleness ``(t - E)/t`` of the cells in the
-            UAV's disc before it refreshes them: 1 for a disc never seen, 0 for one just seen).
+            UAV's disc before it refreshes them: 1 for a disc never seen, 0 for one just seen) or
+            ``"coverage"`` (the exploration rate (9) itself, paid as it accrues: each step every cell
+            the team senses adds ``w2 * (t - F) / (T |S|)`` (``F`` its last covered step, ``|S|``
+            the disc's cells), shared equally among the UAVs that sense it; over an episode the
+            team earns ``w2 L_x L_y / |S|`` times the final exploration rate).
         obs_summary: beyond the paper. Add two channels to the observation: the UAV's whole fused
             ``P`` and ``E / t`` maps averaged over an ``obs_size x obs_size`` partition of the grid (a
             coarse map of where to search that keeps its size on every grid).
+        obs_clock: beyond the paper. Add the clock ``t / T`` as a last, constant channel of the
+            observation and of the critic's global state. The paper's metrics are taken over a fixed
+            horizon (the exploration rate (9) at its last step), which a policy without the clock
+            cannot see coming; with it, the SB3 training env also treats the time limit as the end
+            of the task (no bootstrapped value past it: Pardo et al. 2018, "Time Limits in
+            Reinforcement Learning"). The PettingZoo env still reports it as a truncation.
     """
 
     width: int = 20
@@ -86,6 +96,7 @@ class ScenarioConfig:
     tracking_reward: str = "per_uav"
     exploration_reward: str = "difference"
     obs_summary: bool = False
+    obs_clock: bool = False
 
     def __post_init__(self) -> None:
         for name in ("width", "height", "n_uavs", "n_targets", "max_steps", "obs_size"):
@@ -142,9 +153,10 @@ class ScenarioConfig:
                               ("exploration_reward", EXPLORATION_REWARDS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ScenarioConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        if not isinstance(self.obs_summary, (bool, np.bool_)):
-            raise ValueError(f"ScenarioConfig.obs_summary must be true or false, got {self.obs_summary!r}")
-        object.__setattr__(self, "obs_summary", bool(self.obs_summary))
+        for name in ("obs_summary", "obs_clock"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"ScenarioConfig.{name} must be true or false, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, bool(getattr(self, name)))
         if self.obs_summary and min(self.width, self.height) < self.obs_size:
             raise ValueError(f"ScenarioConfig.obs_summary needs a grid at least obs_size = {self.obs_size} wide "
                              f"and high, got {self.width}x{self.height}")

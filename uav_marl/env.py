@@ -15,7 +15,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from uav_marl.belief import probability_from_log_odds
 from uav_marl.config import ScenarioConfig, make_config
-from uav_marl.grid import N_ACTIONS, observation_channels
+from uav_marl.grid import N_ACTIONS, observation_channels, state_channels
 from uav_marl.world import TeamKnowledge, World, first_episode_entropy
 
 RENDER_MODES = ("human", "rgb_array")
@@ -71,8 +71,9 @@ class UavSearchTrackEnv(ParallelEnv):
                                      "action_mask": spaces.Box(0, 1, (N_ACTIONS,), dtype=np.int8)})
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
-        self.state_space = spaces.Box(0.0, 1.0, self._layout((3, c.width, c.height)), dtype=np.float32)
-        self.agent_state_space = spaces.Box(0.0, 1.0, self._layout((4, c.width, c.height)), dtype=np.float32)
+        sc = state_channels(c)
+        self.state_space = spaces.Box(0.0, 1.0, self._layout((sc, c.width, c.height)), dtype=np.float32)
+        self.agent_state_space = spaces.Box(0.0, 1.0, self._layout((sc + 1, c.width, c.height)), dtype=np.float32)
         self._world = World(c, batch=1)
         #: The env's episode: copy 0 of its one-copy world (arrays without the copy axis).
         self.world = self._world.copy(0)
@@ -175,16 +176,18 @@ class UavSearchTrackEnv(ParallelEnv):
             raise RuntimeError(f"{what}() called before reset(); call reset() first")
 
     def state(self) -> np.ndarray:
-        """Global state ``(3, W, H)``: true targets, ``F / max(t, 1)``, all UAV cells."""
+        """Global state ``(3, W, H)``: true targets, ``F / max(t, 1)``, all UAV cells (and the clock
+        with ``obs_clock``)."""
         self._require_reset("state")
         return self._to_layout(self.world.global_state())
 
     def agent_state(self, agent: str) -> np.ndarray:
-        """Agent-specific global state ``(4, W, H)``: ``state()`` plus a one-hot of the own cell."""
-        state = np.zeros((4, self.config.width, self.config.height), dtype=np.float32)
-        state[:3] = self.world.global_state()
+        """Agent-specific global state ``(4, W, H)``: ``state()`` plus a one-hot of the own cell (last)."""
+        c = state_channels(self.config)
+        state = np.zeros((c + 1, self.config.width, self.config.height), dtype=np.float32)
+        state[:c] = self.world.global_state()
         x, y = self.world.uav_positions[self.agent_name_mapping[agent]]
-        state[3, x, y] = 1.0
+        state[c, x, y] = 1.0
         return self._to_layout(state)
 
     def agent_states(self) -> np.ndarray:

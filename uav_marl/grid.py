@@ -20,8 +20,14 @@ N_ACTIONS = len(MOVES)
 
 
 def observation_channels(config: ScenarioConfig) -> int:
-    """3 (the paper's windows of P, E / t, L), 5 with ``obs_summary``."""
-    return 5 if config.obs_summary else 3
+    """3 (the paper's windows of P, E / t, L), +2 with ``obs_summary``, +1 with ``obs_clock``."""
+    return 3 + 2 * config.obs_summary + config.obs_clock
+
+
+def state_channels(config: ScenarioConfig) -> int:
+    """Channels of the global state: true targets, ``F / t``, all UAV cells (+ the clock with
+    ``obs_clock``); the agent-specific state adds the UAV's own cell."""
+    return 3 + config.obs_clock
 
 
 def block_means(maps: np.ndarray, size: int) -> np.ndarray:

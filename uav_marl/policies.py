@@ -31,7 +31,7 @@ from torch import nn
 MASKED_LOGIT = -1e8
 
 
-IMAGE_CHANNELS = (3, 4, 5)  # windows (3, or 5 with obs_summary) and agent states (4)
+IMAGE_CHANNELS = (3, 4, 5, 6)  # windows (3, +2 with obs_summary, +1 with obs_clock) and agent states (4, 5)
 
 
 def image_input(observation_space, keys: tuple[str, ...], channels_last: bool | None = None):
@@ -40,7 +40,7 @@ def image_input(observation_space, keys: tuple[str, ...], channels_last: bool | 
     ``observation_space`` is a ``Dict`` (the first of ``keys`` it holds is read: this suite's
     ``obs`` / ``state``, PettingZoo's ``observation``) or a plain ``Box`` (read as it is, e.g. a
     SuperSuit vec env of ``parallel_env``). ``channels_last=None`` infers the layout from where a
-    channel count (3, 4, 5) stands; ``(L, L, C)`` is ``parallel_env(channels_last=True)``'s.
+    channel count (3, 4, 5, 6) stands; ``(L, L, C)`` is ``parallel_env(channels_last=True)``'s.
     """
     key = None
     if isinstance(observation_space, spaces.Dict):

@@ -197,8 +197,9 @@ def _policy_fields(js, info: dict, params_class) -> tuple[Any, int, int]:
     obs_size, channels = info["obs_size"], info.get("obs_channels", 3)
     if isinstance(obs_size, bool) or not isinstance(obs_size, int) or obs_size < 1 or obs_size % 2 == 0:
         raise ValueError(f"{js}: field 'obs_size' must be an odd integer >= 1, got {obs_size!r}")
-    if isinstance(channels, bool) or not isinstance(channels, int) or channels not in (3, 5):
-        raise ValueError(f"{js}: field 'obs_channels' must be 3 (the paper's windows) or 5 (with obs_summary), "
+    if isinstance(channels, bool) or not isinstance(channels, int) or channels not in (3, 4, 5, 6):
+        raise ValueError(f"{js}: field 'obs_channels' must be 3 (the paper's windows), 5 (with obs_summary), "
+                         f"or one more with obs_clock, "
                          f"got {channels!r}")
     return params, obs_size, channels
 

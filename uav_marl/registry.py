@@ -332,6 +332,20 @@ register("mappo-dagger-kick-aco", variant_of="mappo-dagger-aco", defaults=DAGGER
          description="mappo-dagger-aco, then PPO with a distillation floor on a reward paying exploration "
                      "ten times (beyond the paper)")
 
+# The same DAgger, then the same PPO, on the finite-horizon task the metrics measure: the clock
+# ``t / T`` in the observation and the critic's state, the time limit terminal (no bootstrap), and
+# exploration paid as the exploration rate (9) itself accrues (``exploration_reward="coverage"``).
+# w_explore 100 prices the exchange between the rates a little above the one the two heuristics
+# make (A-CMOMMT -> ACO: -0.006 observation for +0.022 exploration on held-out seeds): one unit of
+# observation is worth about 818 of the shared tracking reward per UAV and episode, one of
+# exploration 2.76 w_explore, even at w_explore = 80 (``results/kickstart/README.md``).
+CLOCK_OVERRIDES = {"obs_clock": True, "exploration_reward": "coverage", "w_explore": 100.0}
+register("mappo-dagger-kick-aco-clock", variant_of="mappo-dagger-aco", defaults=DAGGER_KICK,
+         overrides=CLOCK_OVERRIDES,
+         timesteps=300_000, cost=3.0, sampler="tuning.samplers:sample_kick_params",
+         description="mappo-dagger-kick-aco on the finite-horizon task: the clock observed, the exploration "
+                     "rate as reward (beyond the paper)")
+
 
 class PluginError(ImportError):
     """A module named in ``UAV_MARL_PLUGINS`` could not be loaded."""

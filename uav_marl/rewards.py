@@ -36,6 +36,18 @@ def refresh_reward(search_status_before: np.ndarray, sensed: np.ndarray, t: int,
     return weight * stale.sum(axis=(-2, -1)) / float(disc_size)
 
 
+def coverage_reward(coverage_before: np.ndarray, sensed: np.ndarray, t: int, horizon: int, disc_size: int,
+                    weight: float) -> np.ndarray:
+    """Beyond the paper: the exploration rate (9) paid as it accrues. Each cell the team senses at
+    step ``t`` raises ``sum F`` by ``t - F`` (``coverage_before``, the global last-covered step, ``(..., W,
+    H)``); that gain, over ``T |S|``, is shared equally among the UAVs whose disc holds the cell
+    (``sensed``, ``(..., n, W, H)``). Summed over UAVs and the episode it is ``w2 L_x L_y / |S|``
+    times the final exploration rate, whatever the order of the visits."""
+    count = sensed.sum(axis=-3)
+    share = np.where(count > 0, (t - coverage_before) / np.maximum(count, 1), 0.0)
+    return weight * (sensed * share[..., None, :, :]).sum(axis=(-2, -1)) / float(horizon * disc_size)
+
+
 def local_exploration(search_status: np.ndarray, t: int) -> np.ndarray:
     """(37) ``beta_i,t = sum E_i,t / (t * L_x * L_y)`` for each UAV; ``search_status`` is ``(n, W, H)``."""
     *lead, w, h = search_status.shape

@@ -7,6 +7,8 @@ in place of SuperSuit's SB3 wrapper. It fixes the traps listed in ``docs/baselin
 
 - truncation at the time limit is reported as ``info["TimeLimit.truncated"] = True`` beside the
   terminal observation, so SB3 bootstraps the value there instead of treating it as termination;
+  with ``obs_clock`` (the clock in the observation and the state) it is not: the episode's fixed
+  horizon is then part of the task, and its last step is terminal (Pardo et al. 2018);
 - ``seed()`` works: the next ``reset`` seeds copy ``i`` with ``seed + i`` (copies would otherwise share
   one generator state, being pickled clones);
 - ``action_masks()`` / ``env_method("action_masks")`` / ``has_attr`` answer from the latest infos
@@ -16,7 +18,8 @@ in place of SuperSuit's SB3 wrapper. It fixes the traps listed in ``docs/baselin
   team's observation and exploration rates): the training rollouts' own learning curve.
 
 Each slot's observation is a ``Dict``: ``obs`` (the ``(3, L_o, L_o)`` window), ``action_mask`` (9
-floats), for a centralised critic ``state`` (the agent-specific global state ``(4, W, H)``) and,
+floats), for a centralised critic ``state`` (the agent-specific global state ``(4, W, H)``; one more
+channel of each with ``obs_clock``) and,
 when a run distils a teacher (``uav_marl.imitation``), ``teacher_action``: the action the teacher
 heuristic would take in this state, from the same team knowledge, so the rollout buffer keeps it
 beside the observation (as it keeps the mask). The policies never read it.
@@ -33,7 +36,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from uav_marl.config import ScenarioConfig
 from uav_marl.env import UavSearchTrackEnv
-from uav_marl.grid import N_ACTIONS
+from uav_marl.grid import N_ACTIONS, state_channels
 
 
 class TrainingEnv(ParallelEnv):
@@ -59,7 +62,7 @@ class TrainingEnv(ParallelEnv):
             "action_mask": spaces.Box(0.0, 1.0, (N_ACTIONS,), dtype=np.float32),
         }
         if include_state:
-            parts["state"] = spaces.Box(0.0, 1.0, (4, c.width, c.height), dtype=np.float32)
+            parts["state"] = spaces.Box(0.0, 1.0, (state_channels(c) + 1, c.width, c.height), dtype=np.float32)
         if teacher is not None:
             parts["teacher_action"] = spaces.Box(0.0, N_ACTIONS - 1, (1,), dtype=np.float32)
         self._space = spaces.Dict(parts)
@@ -126,15 +129,17 @@ def make_vec_env(config: ScenarioConfig, n_copies: int, include_state: bool = Fa
 
     markov = ss.pettingzoo_env_to_vec_env_v1(TrainingEnv(config, include_state, teacher))
     concat = ss.concat_vec_envs_v1(markov, n_copies, num_cpus=0, base_class="gymnasium")
-    return UavVecEnv(concat, n_agents=config.n_uavs)
+    return UavVecEnv(concat, n_agents=config.n_uavs, finite_horizon=config.obs_clock)
 
 
 class UavVecEnv(VecEnv):
     """SB3 ``VecEnv`` over SuperSuit's ``ConcatVecEnv`` (see the module docstring)."""
 
-    def __init__(self, venv, n_agents: int):
+    def __init__(self, venv, n_agents: int, finite_horizon: bool = False):
         self.venv = venv
         self.n_agents = n_agents
+        #: The time limit ends the task (no ``TimeLimit.truncated``, so no bootstrap past it).
+        self.finite_horizon = finite_horizon
         super().__init__(venv.num_envs, venv.observation_space, venv.action_space)
         self._actions = None
         self._masks = np.ones((self.num_envs, N_ACTIONS), dtype=np.int8)
@@ -171,8 +176,9 @@ class UavVecEnv(VecEnv):
         terms = np.asarray(terms, dtype=bool)
         truncs = np.asarray(truncs, dtype=bool)
         infos = [dict(i) for i in infos]
-        for i in np.flatnonzero(truncs & ~terms):
-            infos[i]["TimeLimit.truncated"] = True
+        if not self.finite_horizon:
+            for i in np.flatnonzero(truncs & ~terms):
+                infos[i]["TimeLimit.truncated"] = True
         self._store_masks(infos)
         return obs, np.asarray(rewards, dtype=np.float32), terms | truncs, infos
 

@@ -27,7 +27,8 @@ import numpy as np
 
 from uav_marl import belief, metrics, rewards
 from uav_marl.config import ScenarioConfig
-from uav_marl.grid import MOVES, N_ACTIONS, GridTables, batched_distance, block_means, observation_channels
+from uav_marl.grid import (MOVES, N_ACTIONS, GridTables, batched_distance, block_means, observation_channels,
+                           state_channels)
 
 
 def first_episode_entropy(seed_rng: np.random.Generator) -> int:
@@ -277,12 +278,14 @@ class World:
 
     def _update_maps(self, sensed: np.ndarray, detections: np.ndarray) -> np.ndarray | None:
         """4. Section 4's update and fusion (``uav_marl.belief``), and the global coverage ``F``;
-        returns the refresh exploration reward where the scenario pays it (priced on each UAV's own
-        map before this step's update), else ``None``."""
+        returns the refresh or coverage exploration reward where the scenario pays it (priced on the
+        maps before this step's update), else ``None``."""
         c, t = self.config, self.t
         refresh = None
         if c.exploration_reward == "refresh":
             refresh = rewards.refresh_reward(self.search_status, sensed, t, len(self.offsets), c.w_explore)
+        elif c.exploration_reward == "coverage":
+            refresh = rewards.coverage_reward(self.coverage, sensed, t, c.max_steps, len(self.offsets), c.w_explore)
         increments = belief.log_odds_increment(detections, sensed, c.p_detect, c.p_false_alarm)
         fused = belief.fuse_log_odds(self.log_odds, increments, self._hood, c.decay)
         self.log_odds = np.minimum(np.maximum(fused, -belief.Q_MAX, out=fused), belief.Q_MAX, out=fused)
@@ -298,7 +301,7 @@ class World:
         self.target_observed_steps += metrics.observed_targets(uav_target, c.sensing_radius)
         track = rewards.tracking_reward(uav_target, c.sensing_radius, c.w_track, c.tracking_reward == "shared")
         exploration = rewards.local_exploration(self.search_status, self.t)
-        if c.exploration_reward == "refresh":
+        if refresh is not None:  # paid in _update_maps (refresh, coverage)
             explore = refresh
         else:
             explore = rewards.exploration_reward(exploration, self.local_exploration, c.w_explore)
@@ -324,23 +327,33 @@ class World:
         if c.obs_summary:
             obs[:, :, 3] = block_means(self.probability(), c.obs_size)
             obs[:, :, 4] = block_means(self.search_status / float(max(self.t, 1)), c.obs_size)
+        if c.obs_clock:
+            obs[:, :, -1] = self.clock()
         return obs
 
+    def clock(self) -> float:
+        """``t / T``: the share of the episode taken (``obs_clock``'s channel)."""
+        return self.t / float(self.config.max_steps)
+
     def global_state(self) -> np.ndarray:
-        """float32 ``(B, 3, W, H)``: true target occupancy, ``F / max(t, 1)``, all-UAV locations."""
-        state = np.zeros((self.batch, 3, *self.shape), dtype=np.float32)
+        """float32 ``(B, 3, W, H)``: true target occupancy, ``F / max(t, 1)``, all-UAV locations (and
+        the clock ``t / T`` with ``obs_clock``: ``(B, 4, W, H)``)."""
+        state = np.zeros((self.batch, state_channels(self.config), *self.shape), dtype=np.float32)
         cells, uavs = self.target_cells, self.uav_positions
         state[self._copies, 0, cells[..., 0], cells[..., 1]] = 1.0
         state[:, 1] = self.coverage / float(max(self.t, 1))
         state[self._copies, 2, uavs[..., 0], uavs[..., 1]] = 1.0
+        if self.config.obs_clock:
+            state[:, 3] = self.clock()
         return state
 
     def agent_states(self) -> np.ndarray:
-        """float32 ``(B, n, 4, W, H)``: the global state plus a one-hot of each UAV's own cell."""
-        out = np.empty((self.batch, self.config.n_uavs, 4, *self.shape), dtype=np.float32)
-        out[:, :, :3] = self.global_state()[:, None]
-        out[:, :, 3] = 0.0
-        out[self._copies, self._uavs, 3, self.uav_positions[..., 0], self.uav_positions[..., 1]] = 1.0
+        """float32 ``(B, n, C + 1, W, H)``: the global state plus a one-hot of each UAV's own cell (last)."""
+        c = state_channels(self.config)
+        out = np.empty((self.batch, self.config.n_uavs, c + 1, *self.shape), dtype=np.float32)
+        out[:, :, :c] = self.global_state()[:, None]
+        out[:, :, c] = 0.0
+        out[self._copies, self._uavs, c, self.uav_positions[..., 0], self.uav_positions[..., 1]] = 1.0
         return out
 
     def probability(self) -> np.ndarray:
