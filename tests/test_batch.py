@@ -13,7 +13,8 @@ CASES = [
     uav_marl.ScenarioConfig(width=13, height=8, n_uavs=3, n_targets=4, target_motion="random_waypoint",
                             max_steps=40, p_detect=1.0, p_false_alarm=0.0),
 ]
-VARIANTS = [{"tracking_reward": "shared"}, {"exploration_reward": "refresh"}, {"obs_summary": True}]
+VARIANTS = [{"tracking_reward": "shared"}, {"exploration_reward": "refresh"}, {"obs_summary": True},
+            {"obs_clock": True, "exploration_reward": "coverage", "obs_summary": True}]
 
 
 def batch_and_singles(config, seeds):
@@ -37,7 +38,8 @@ def assert_copy_equals(batched: World, k: int, single: World) -> None:
 
 
 @pytest.mark.parametrize("config", CASES + [CASES[0].replace(max_steps=30, **v) for v in VARIANTS],
-                         ids=["train", "30x30-nocom", "13x8-waypoint", "shared", "refresh", "summary"])
+                         ids=["train", "30x30-nocom", "13x8-waypoint", "shared", "refresh", "summary",
+                              "clock+coverage"])
 def test_each_copy_equals_a_one_copy_world_for_its_seed(config):
     seeds = [3, 11, 5]
     batched, singles = batch_and_singles(config, seeds)

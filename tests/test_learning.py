@@ -41,6 +41,22 @@ def test_time_limit_is_truncation_with_terminal_observation():
     assert len({id(info) for info in infos}) == len(infos)  # one dict per slot
 
 
+def test_with_the_clock_the_time_limit_is_terminal():
+    config = SMALL.replace(obs_clock=True)
+    venv = make_vec_env(config, n_copies=2, include_state=True)
+    assert venv.observation_space["obs"].shape == (4, 7, 7) and venv.observation_space["state"].shape == (5, 9, 7)
+    venv.seed(0)
+    obs = venv.reset()
+    assert (obs["obs"][:, -1] == 0).all() and (obs["state"][:, 3] == 0).all()
+    for step in range(config.max_steps):
+        obs, _, dones, infos = venv.step(np.zeros(venv.num_envs, dtype=np.int64))
+        if step == config.max_steps - 2:
+            assert np.allclose(obs["state"][:, 3], (step + 1) / config.max_steps)
+    assert dones.all()
+    assert not any(info.get("TimeLimit.truncated") for info in infos)  # no bootstrap past the horizon
+    assert all("terminal_observation" in info for info in infos)
+
+
 def test_seed_reproduces_and_copies_differ():
     def first_obs(seed):
         venv = make_vec_env(SMALL, n_copies=2, include_state=True)

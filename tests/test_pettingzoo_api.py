@@ -46,6 +46,34 @@ def test_spaces_and_agents():
     assert env.state_space.contains(env.state())
 
 
+def test_the_clock_is_a_last_channel_of_the_observation_and_the_state():
+    env = uav_marl.parallel_env(width=13, height=8, n_uavs=3, max_steps=40, obs_clock=True, obs_summary=True)
+    obs, _ = env.reset(seed=3)
+    assert env.observation_space("uav_0").shape == (6, 7, 7)
+    assert env.state_space.shape == (4, 13, 8) and env.agent_state_space.shape == (5, 13, 8)
+    for _ in range(1, 11):
+        obs, *_ = env.step({a: 3 for a in env.agents})
+    np.testing.assert_array_equal(obs["uav_1"][-1], np.float32(10 / 40))
+    state, own = env.state(), env.agent_state("uav_2")
+    np.testing.assert_array_equal(state[3], np.float32(10 / 40))
+    np.testing.assert_array_equal(own[:4], state)
+    x, y = env.uav_positions[2]
+    assert own[4].sum() == 1 and own[4, x, y] == 1
+    assert env.observation_space("uav_0").contains(obs["uav_0"]) and env.agent_state_space.contains(own)
+    plain = uav_marl.parallel_env(width=13, height=8, n_uavs=3, max_steps=40, obs_summary=True)
+    plain_obs, _ = plain.reset(seed=3)
+    for _ in range(1, 11):
+        plain_obs, *_ = plain.step({a: 3 for a in plain.agents})
+    np.testing.assert_array_equal(obs["uav_1"][:5], plain_obs["uav_1"])  # the same world, one more channel
+    with pytest.raises(ValueError, match="obs_clock must be true or false"):
+        uav_marl.ScenarioConfig(obs_clock="yes")
+
+
+@pytest.mark.parametrize("grid", GRIDS, ids=["20x20", "13x8"])
+def test_parallel_api_with_the_clock(grid):
+    parallel_api_test(uav_marl.parallel_env(**grid, max_steps=60, obs_clock=True), num_cycles=100)
+
+
 def test_aec_form_exposes_state():
     aec = uav_marl.env(width=13, height=8)
     aec.reset(seed=0)

@@ -292,6 +292,30 @@ def test_refresh_exploration_reward_pays_for_stale_cells():
     assert paper.world.reward_parts[1][0] == pytest.approx(11 / 400)  # the paper's (36) at t = 1
 
 
+def test_coverage_reward_adds_up_to_the_exploration_rate_and_is_shared_per_cell():
+    from uav_marl.grid import disc_offsets
+
+    config = uav_marl.ScenarioConfig(width=20, height=20, n_uavs=3, n_targets=2, max_steps=50,
+                                     exploration_reward="coverage", w_explore=2.0)
+    disc = len(disc_offsets(config.sensing_radius))
+    env = uav_marl.parallel_env(config)
+    env.reset(seed=0, options={"uav_positions": [[0, 0], [0, 0], [10, 10]]})
+    env.step({a: 0 for a in env.agents})  # UAVs 0 and 1 share a corner's 11 cells, UAV 2 has 29 alone
+    paid = env.world.reward_parts[1]
+    assert paid.tolist() == pytest.approx([2.0 * 11 * 1 / 2 / (50 * disc), 2.0 * 11 * 1 / 2 / (50 * disc),
+                                           2.0 * 29 * 1 / (50 * disc)])
+    env.step({a: 0 for a in env.agents})  # the same cells again: each was covered one step ago
+    assert env.world.reward_parts[1][2] == pytest.approx(2.0 * 29 * 1 / (50 * disc))
+    total = paid.sum() + env.world.reward_parts[1].sum()
+    rng = np.random.default_rng(1)
+    for _ in range(config.max_steps - 2):
+        actions = {a: int(rng.integers(9)) for a in env.agents}  # off-grid moves stay put
+        env.step(actions)
+        total += env.world.reward_parts[1].sum()
+    beta = env.world.metrics()["exploration_rate"]
+    assert total == pytest.approx(2.0 * config.n_cells / disc * beta)  # the team's pay is the metric
+
+
 def test_observation_summary_channels_are_block_means_of_the_whole_maps():
     from uav_marl.grid import block_means
 

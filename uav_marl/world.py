@@ -27,8 +27,15 @@ import numpy as np
 
 from uav_marl import belief, metrics, rewards
 from uav_marl.config import ScenarioConfig
-from uav_marl.grid import (MOVES, N_ACTIONS, GridTables, batched_distance, block_means, observation_channels,
-                           state_channels)
+from uav_marl.grid import (
+    MOVES,
+    N_ACTIONS,
+    GridTables,
+    batched_distance,
+    block_means,
+    observation_channels,
+    state_channels,
+)
 
 
 def first_episode_entropy(seed_rng: np.random.Generator) -> int:
