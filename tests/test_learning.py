@@ -204,7 +204,8 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
         p.numel() for p in trusted.policy.parameters())  # the critic is not shipped
     from uav_marl.rollout import run_episodes
 
-    config = ScenarioConfig(width=30, height=30, n_uavs=3, n_targets=5, max_steps=15)
+    config = ScenarioConfig(width=30, height=30, n_uavs=3, n_targets=5, max_steps=15,
+                            **registry.get(algo).eval_overrides())  # what the variant observes
     for mode in ("argmax", "sample", "spread"):
         a = run_episodes(shipped, config, [7, 8], algo, mode)
         b = run_episodes(trusted, config, [7, 8], algo, mode)
