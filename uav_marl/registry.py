@@ -320,6 +320,9 @@ DAGGER = {**KICK, "bc_episodes": 640, "learning_rate": 3e-4, "critic_warmup": 0,
 register("mappo-dagger-aco", variant_of="mappo-bc-aco", defaults=DAGGER, timesteps=100_000, cost=1.0,
          sampler="tuning.samplers:sample_dagger_params",
          description="mappo-bc-aco, then DAgger on ACO's actions in the learner's own states (beyond the paper)")
+register("mappo-dagger", variant_of="mappo-bc", defaults=DAGGER, timesteps=100_000, cost=1.0,
+         sampler="tuning.samplers:sample_dagger_params",
+         description="mappo-bc, then DAgger on A-CMOMMT's actions in the learner's own states (beyond the paper)")
 # Then PPO: DAgger for 10^5 steps (the critic fitted meanwhile), then PPO at DAgger's step size
 # with the distillation weight falling to a floor of 0.5 at 3x10^5 steps, on a training reward that
 # pays exploration ten times as much (w_explore 10). On mappo-tuned's reward the refresh term is
