@@ -54,7 +54,8 @@ def test_with_the_clock_the_time_limit_is_terminal():
             assert np.allclose(obs["state"][:, 3], (step + 1) / config.max_steps)
     assert dones.all()
     assert not any(info.get("TimeLimit.truncated") for info in infos)  # no bootstrap past the horizon
-    assert all("terminal_observation" in info for info in infos)
+    assert all((info["terminal_observation"]["obs"][-1] == 1).all() for info in infos)  # t = T
+    assert (obs["obs"][:, -1] == 0).all() and (obs["state"][:, 3] == 0).all()  # the next episode at t = 0
 
 
 def test_seed_reproduces_and_copies_differ():
@@ -427,6 +428,24 @@ def test_window_cnn_serves_sb3s_cnn_policy_on_a_plain_supersuit_vec_env(layout):
     actions, _ = model.predict(venv.reset(), deterministic=True)
     assert actions.shape == (6,)
     venv.close()
+
+
+def test_image_layout_is_inferred_where_it_can_be_and_refused_where_it_cannot():
+    from gymnasium import spaces
+
+    from uav_marl.policies import image_input
+
+    def layout(shape, **kw):
+        return image_input(spaces.Box(0.0, 1.0, shape, dtype=np.float32), ("obs",), **kw)[1:]
+
+    assert layout((3, 7, 7)) == ((3, 7, 7), False)
+    assert layout((7, 7, 3)) == ((3, 7, 7), True)
+    assert layout((3, 5, 5)) == ((3, 5, 5), False)  # both ends channel counts: the square pair decides
+    assert layout((5, 5, 3)) == ((3, 5, 5), True)
+    assert layout((4, 20, 20)) == ((4, 20, 20), False) and layout((20, 20, 5)) == ((5, 20, 20), True)
+    with pytest.raises(ValueError, match="pass channels_last"):
+        layout((6, 10, 4))  # the state of a 6 x 10 grid, channels last? or of a 10 x 4 grid, first?
+    assert layout((6, 10, 4), channels_last=True) == ((4, 6, 10), True)
 
 
 def test_tensorboard_logs_through_sb3(tmp_path):

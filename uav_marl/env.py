@@ -25,7 +25,8 @@ class UavSearchTrackEnv(ParallelEnv):
     """Multi-UAV cooperative search and tracking of moving targets (Su & Qian 2023).
 
     Agents ``uav_0 .. uav_{N-1}``. Each observes a ``(3, obs_size, obs_size)`` window of its own
-    cognitive maps (target probability, search status / t, UAV locations), indexed
+    cognitive maps (target probability, search status / t, UAV locations; more channels with the
+    ``obs_summary`` / ``obs_clock`` variants, ``grid.observation_channels``), indexed
     ``[channel, x, y]`` with itself at the centre; acts with ``Discrete(9)`` (0 = stay, then N, NE,
     E, SE, S, SW, W, NW with N = +y). ``infos[agent]["action_mask"]`` marks the on-grid moves.
     Episodes never terminate; all agents are truncated after ``max_steps``.
@@ -182,7 +183,8 @@ class UavSearchTrackEnv(ParallelEnv):
         return self._to_layout(self.world.global_state())
 
     def agent_state(self, agent: str) -> np.ndarray:
-        """Agent-specific global state ``(4, W, H)``: ``state()`` plus a one-hot of the own cell (last)."""
+        """Agent-specific global state ``(4, W, H)`` (5 with ``obs_clock``): ``state()`` plus a one-hot
+        of the own cell (last)."""
         c = state_channels(self.config)
         state = np.zeros((c + 1, self.config.width, self.config.height), dtype=np.float32)
         state[:c] = self.world.global_state()

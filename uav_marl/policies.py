@@ -2,7 +2,7 @@
 
 - ``WindowCNN``: features extractor over the ``(C, L_o, L_o)`` window (two 3x3 convolutions and
   ``fc_layers`` fully connected layers); the actor always reads it, and so does the critic of IPPO.
-- ``StateCNN``: features extractor over the agent-specific global state ``(4, W, H)`` (strided 3x3
+- ``StateCNN``: features extractor over the agent-specific global state ``(4, W, H)`` (5 with ``obs_clock``; strided 3x3
   convolutions, pooling where the grid is larger than 20x20, fully connected layers) for the
   centralised critic of MAPPO.
 - ``MaskedActorCriticPolicy`` / ``MaskedRecurrentActorCriticPolicy``: SB3's ``MultiInput`` policies
@@ -40,7 +40,10 @@ def image_input(observation_space, keys: tuple[str, ...], channels_last: bool | 
     ``observation_space`` is a ``Dict`` (the first of ``keys`` it holds is read: this suite's
     ``obs`` / ``state``, PettingZoo's ``observation``) or a plain ``Box`` (read as it is, e.g. a
     SuperSuit vec env of ``parallel_env``). ``channels_last=None`` infers the layout from where a
-    channel count (3, 4, 5, 6) stands; ``(L, L, C)`` is ``parallel_env(channels_last=True)``'s.
+    channel count (3, 4, 5, 6) stands; ``(L, L, C)`` is ``parallel_env(channels_last=True)``'s. Where
+    both ends are channel counts, a square pair decides (``(C, L, L)`` or ``(L, L, C)``, as windows
+    are); a shape that is still ambiguous (e.g. the state of a 6 x 10 grid, ``(6, 10, 4)``) raises
+    ``ValueError``: pass ``channels_last`` (``features_extractor_kwargs``).
     """
     key = None
     if isinstance(observation_space, spaces.Dict):
@@ -52,7 +55,17 @@ def image_input(observation_space, keys: tuple[str, ...], channels_last: bool | 
     if len(shape) != 3:
         raise ValueError(f"expected an image observation (C, W, H) or (W, H, C), got shape {shape}")
     if channels_last is None:
-        channels_last = shape[-1] in IMAGE_CHANNELS and shape[0] not in IMAGE_CHANNELS
+        first, last = shape[0] in IMAGE_CHANNELS, shape[-1] in IMAGE_CHANNELS
+        if first and last and shape[0] != shape[-1]:
+            if shape[1] == shape[2]:
+                channels_last = False  # (C, L, L)
+            elif shape[0] == shape[1]:
+                channels_last = True  # (L, L, C)
+            else:
+                raise ValueError(f"cannot tell whether the image of shape {shape} is (C, W, H) or (W, H, C): "
+                                 "pass channels_last=True or False")
+        else:
+            channels_last = last and not first
     c, w, h = (shape[2], shape[0], shape[1]) if channels_last else shape
     return key, (c, w, h), channels_last
 
@@ -72,7 +85,7 @@ class _ImageExtractor(BaseFeaturesExtractor):
 
 
 class WindowCNN(_ImageExtractor):
-    """Reads the window, ``obs["obs"]`` (3, L_o, L_o) in this suite's training env, or a plain
+    """Reads the window, ``obs["obs"]`` (C, L_o, L_o) in this suite's training env, or a plain
     ``Box`` window of ``parallel_env`` in either layout (``image_input``): two 3x3 convolutions,
     then ``fc_layers`` fully connected layers of ``features_dim`` units (the action mask is the
     policy's to read). Usable as SB3's ``features_extractor_class`` with ``"CnnPolicy"`` on a
@@ -109,7 +122,7 @@ def _fully_connected(n_in: int, width: int, layers: int) -> nn.Sequential:
 
 
 class StateCNN(_ImageExtractor):
-    """Reads ``obs["state"]`` (4, W, H), or a plain ``Box`` state in either layout: the
+    """Reads ``obs["state"]`` (4, W, H; 5 with ``obs_clock``), or a plain ``Box`` state in either layout: the
     centralised critic's input (two strided 3x3
     convolutions, average pooling to ``pooled`` x ``pooled`` where the map is larger than that,
     ``fc_layers`` fully connected).

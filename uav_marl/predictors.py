@@ -62,7 +62,8 @@ class PolicyPredictor:
 
         if observations.shape[-3:] != (self.channels, self.obs_size, self.obs_size):
             raise ValueError(f"{self.method} was trained on {self.channels}x{self.obs_size}x{self.obs_size} "
-                             f"observations (obs_size, obs_summary), got {'x'.join(map(str, observations.shape[-3:]))}")
+                             f"observations (obs_size, obs_summary, obs_clock), "
+                             f"got {'x'.join(map(str, observations.shape[-3:]))}")
         obs = {"obs": th.as_tensor(observations, dtype=th.float32, device=self.device),
                "action_mask": th.as_tensor(np.asarray(masks, dtype=np.float32), device=self.device)}
         with th.no_grad():
