@@ -341,7 +341,7 @@ register("mappo-dagger-kick-aco", variant_of="mappo-dagger-aco", defaults=DAGGER
 # w_explore 100 prices the exchange between the rates a little above the one the two heuristics
 # make (A-CMOMMT -> ACO: -0.006 observation for +0.022 exploration on held-out seeds): one unit of
 # observation is worth about 818 of the shared tracking reward per UAV and episode, one of
-# exploration 2.76 w_explore, even at w_explore = 80 (``results/kickstart/README.md``).
+# exploration 2.76 w_explore, so the two trade evenly at w_explore = 80 (``results/kickstart/README.md``).
 CLOCK_OVERRIDES = {"obs_clock": True, "exploration_reward": "coverage", "w_explore": 100.0}
 register("mappo-dagger-kick-aco-clock", variant_of="mappo-dagger-aco", defaults=DAGGER_KICK,
          overrides=CLOCK_OVERRIDES,
