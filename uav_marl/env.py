@@ -185,12 +185,8 @@ class UavSearchTrackEnv(ParallelEnv):
     def agent_state(self, agent: str) -> np.ndarray:
         """Agent-specific global state ``(4, W, H)`` (5 with ``obs_clock``): ``state()`` plus a one-hot
         of the own cell (last)."""
-        c = state_channels(self.config)
-        state = np.zeros((c + 1, self.config.width, self.config.height), dtype=np.float32)
-        state[:c] = self.world.global_state()
-        x, y = self.world.uav_positions[self.agent_name_mapping[agent]]
-        state[c, x, y] = 1.0
-        return self._to_layout(state)
+        self._require_reset("agent_state")
+        return self.agent_states()[self.agent_name_mapping[agent]]
 
     def agent_states(self) -> np.ndarray:
         """All agents' states at once, ``(n_uavs, 4, W, H)`` (``(n_uavs, W, H, 4)`` channels last)."""

@@ -198,8 +198,8 @@ class World:
         stage = self._stage if self.timings is not None else _call
         stage("motion", self._move, actions)
         sensed, detections = stage("sensing+detections", self._sense)
-        refresh = stage("belief update+fusion", self._update_maps, sensed, detections)
-        stage("metrics+rewards", self._score, refresh)
+        paid = stage("belief update+fusion", self._update_maps, sensed, detections)
+        stage("metrics+rewards", self._score, paid)
 
     def check_actions(self, actions: np.ndarray) -> None:
         """A ``ValueError`` unless ``actions`` is ``(B, n)`` with every value in 0..8."""
@@ -288,28 +288,28 @@ class World:
         returns the refresh or coverage exploration reward where the scenario pays it (priced on the
         maps before this step's update), else ``None``."""
         c, t = self.config, self.t
-        refresh = None
+        paid = None
         if c.exploration_reward == "refresh":
-            refresh = rewards.refresh_reward(self.search_status, sensed, t, len(self.offsets), c.w_explore)
+            paid = rewards.refresh_reward(self.search_status, sensed, t, len(self.offsets), c.w_explore)
         elif c.exploration_reward == "coverage":
-            refresh = rewards.coverage_reward(self.coverage, sensed, t, c.max_steps, len(self.offsets), c.w_explore)
+            paid = rewards.coverage_reward(self.coverage, sensed, t, c.max_steps, len(self.offsets), c.w_explore)
         increments = belief.log_odds_increment(detections, sensed, c.p_detect, c.p_false_alarm)
         fused = belief.fuse_log_odds(self.log_odds, increments, self._hood, c.decay)
         self.log_odds = np.minimum(np.maximum(fused, -belief.Q_MAX, out=fused), belief.Q_MAX, out=fused)
         self.search_status = belief.fuse_search_status(self.search_status, sensed, self._hood, t)
         self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self._hood, self.shape)
         self.coverage[sensed.any(axis=1)] = t
-        return refresh
+        return paid
 
-    def _score(self, refresh: np.ndarray | None) -> None:
+    def _score(self, paid: np.ndarray | None) -> None:
         """5. Metrics (7) (``uav_marl.metrics``) and rewards (35)-(38) (``uav_marl.rewards``)."""
         c = self.config
         uav_target = batched_distance(self.uav_positions, self.target_cells)  # (B, n, V)
         self.target_observed_steps += metrics.observed_targets(uav_target, c.sensing_radius)
         track = rewards.tracking_reward(uav_target, c.sensing_radius, c.w_track, c.tracking_reward == "shared")
         exploration = rewards.local_exploration(self.search_status, self.t)
-        if refresh is not None:  # paid in _update_maps (refresh, coverage)
-            explore = refresh
+        if paid is not None:  # priced in _update_maps (refresh, coverage)
+            explore = paid
         else:
             explore = rewards.exploration_reward(exploration, self.local_exploration, c.w_explore)
         self.local_exploration = exploration
