@@ -124,3 +124,36 @@ def test_step_refuses_actions_of_another_shape_or_range_and_views_are_read_only(
         world.copy(0).uav_positions = np.zeros((2, 2))  # a view: nothing is set on it
     with pytest.raises(ValueError, match="read-only"):
         world.adjacency[0, 0, 1] = True  # the neighbourhood's tables stay those of its adjacency
+
+
+@pytest.mark.parametrize("config", [CASES[0], CASES[2], CASES[0].replace(max_steps=30, **VARIANTS[-1])],
+                         ids=["train", "13x8-waypoint", "clock+coverage"])
+def test_replicated_copies_go_on_as_the_original_and_differ_only_by_their_actions(config):
+    world = World(config, 2)
+    world.reset([7, 8])
+    rng = np.random.default_rng(1)
+
+    def random_actions(w):
+        return np.argmax(rng.random((w.batch, config.n_uavs, 9)) * w.masks, axis=-1)
+
+    for _ in range(5):
+        world.step(random_actions(world))
+    branches = world.replicate(1, 3)
+    assert branches.batch == 3 and branches.t == world.t
+    first = random_actions(branches)
+    first[0] = first[2]  # copies 0 and 2 take the same first step, copy 1 another
+    first[1] = first[0]
+    first[1, 0] = next(a for a in range(9) if branches.masks[1, 0, a] and a != first[0, 0])  # UAV 0 moves otherwise
+    for step in range(10):
+        actions = first if step == 0 else np.repeat(random_actions(world)[1:2], 3, axis=0)
+        branches.step(actions)
+        world.step(np.concatenate([random_actions(world)[:1], actions[:1]]))
+        if step == 0:
+            assert not np.array_equal(branches.uav_positions[1], branches.uav_positions[0])
+        for name in COPY_ARRAYS:  # copy 0 is copy 1 of the world, stepped alone; copy 2 took its actions
+            np.testing.assert_array_equal(getattr(branches, name)[0], getattr(world, name)[1], err_msg=name)
+            np.testing.assert_array_equal(getattr(branches, name)[2], getattr(world, name)[1], err_msg=name)
+    # the targets met the same future in every branch, whatever the UAVs did
+    np.testing.assert_array_equal(branches.target_positions[1], branches.target_positions[0])
+    with pytest.raises(IndexError, match="copy must be in 0..1"):
+        world.replicate(2, 1)

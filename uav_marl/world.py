@@ -367,6 +367,30 @@ class World:
         """``(B, n, W, H)``: every UAV's target-probability map ``P_i``."""
         return belief.probability_from_log_odds(self.log_odds)
 
+    def replicate(self, b: int, k: int) -> World:
+        """A new world of ``k`` copies of copy ``b`` now: its state and its random streams (each
+        copy's target and sensor generators are copies of ``b``'s), nothing shared with this world.
+        Stepped with the same actions, every copy goes on exactly as ``b`` would; with different
+        actions, the copies differ by those alone (common random numbers: branching an episode to
+        compare actions in the same future). Replace a copy's ``target_rngs`` / ``sensor_rngs`` to
+        draw another future."""
+        if not 0 <= b < self.batch:
+            raise IndexError(f"copy must be in 0..{self.batch - 1}, got {b}")
+        import copy as _copy
+
+        out = World(self.config, k)
+        for name in _STATE_ARRAYS:
+            setattr(out, name, np.repeat(getattr(self, name)[b : b + 1], k, axis=0))
+        out.reward_parts = tuple(np.repeat(p[b : b + 1], k, axis=0) for p in self.reward_parts)
+        out.t = self.t
+        out.target_rngs = [_copy.deepcopy(self.target_rngs[b]) for _ in range(k)]
+        out.sensor_rngs = [_copy.deepcopy(self.sensor_rngs[b]) for _ in range(k)]
+        adjacency = np.repeat(self.adjacency[b : b + 1], k, axis=0)
+        adjacency.setflags(write=False)
+        out._hood = belief.Neighbourhood(adjacency, check=False)
+        out.adjacency = out._hood.adjacency
+        return out
+
     def copy(self, b: int = 0) -> WorldCopy:
         """Copy ``b`` read as one episode (no data is copied)."""
         if not 0 <= b < self.batch:
@@ -389,6 +413,11 @@ class World:
         the steps taken (``uav_marl.metrics``: (7)-(9) with ``t`` in place of ``T``)."""
         return metrics.episode_metrics(self.target_observed_steps[b], self.coverage[b], self.t)
 
+
+#: The per-copy arrays of a world's state besides ``adjacency`` and ``reward_parts`` (``replicate``).
+_STATE_ARRAYS = ("uav_positions", "target_positions", "target_cells", "waypoints", "log_odds", "search_status",
+                 "coverage", "target_observed_steps", "local_exploration", "_uav_uav", "uav_locations", "rewards",
+                 "masks")
 
 #: The per-copy arrays a ``WorldCopy`` reads (copy ``b`` of each).
 COPY_ARRAYS = ("uav_positions", "target_positions", "target_cells", "waypoints", "log_odds", "search_status",
