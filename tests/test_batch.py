@@ -136,24 +136,42 @@ def test_replicated_copies_go_on_as_the_original_and_differ_only_by_their_action
     def random_actions(w):
         return np.argmax(rng.random((w.batch, config.n_uavs, 9)) * w.masks, axis=-1)
 
+    def assert_same(branches, j):  # copy j of the branches is copy 1 of the world
+        assert branches.t == world.t
+        for name in COPY_ARRAYS:
+            np.testing.assert_array_equal(getattr(branches, name)[j], getattr(world, name)[1], err_msg=name)
+        for a, b in zip(branches.reward_parts, world.reward_parts):
+            np.testing.assert_array_equal(a[j], b[1])
+        np.testing.assert_array_equal(branches.observations()[j], world.observations()[1])
+        np.testing.assert_array_equal(branches.agent_states()[j], world.agent_states()[1])
+
     for _ in range(5):
         world.step(random_actions(world))
-    branches = world.replicate(1, 3)
-    assert branches.batch == 3 and branches.t == world.t
-    first = random_actions(branches)
-    first[0] = first[2]  # copies 0 and 2 take the same first step, copy 1 another
-    first[1] = first[0]
+    branches = world.replicate(1, 4)
+    assert branches.batch == 4
+    for j in range(4):
+        assert_same(branches, j)
+    branches.target_rngs[3] = np.random.default_rng(99)  # copy 3 meets another future
+    branches.sensor_rngs[3] = np.random.default_rng(98)
+    first = np.repeat(random_actions(world)[1:2], 4, axis=0)
     first[1, 0] = next(a for a in range(9) if branches.masks[1, 0, a] and a != first[0, 0])  # UAV 0 moves otherwise
     for step in range(10):
-        actions = first if step == 0 else np.repeat(random_actions(world)[1:2], 3, axis=0)
+        actions = first if step == 0 else np.repeat(random_actions(world)[1:2], 4, axis=0)
         branches.step(actions)
         world.step(np.concatenate([random_actions(world)[:1], actions[:1]]))
         if step == 0:
             assert not np.array_equal(branches.uav_positions[1], branches.uav_positions[0])
-        for name in COPY_ARRAYS:  # copy 0 is copy 1 of the world, stepped alone; copy 2 took its actions
-            np.testing.assert_array_equal(getattr(branches, name)[0], getattr(world, name)[1], err_msg=name)
-            np.testing.assert_array_equal(getattr(branches, name)[2], getattr(world, name)[1], err_msg=name)
-    # the targets met the same future in every branch, whatever the UAVs did
+        assert_same(branches, 0)  # stepped alone, copy 1 of the world goes on as its replicas do
+        assert_same(branches, 2)
+    # the same future in the branches that kept the streams, whatever the UAVs did; another in copy 3
     np.testing.assert_array_equal(branches.target_positions[1], branches.target_positions[0])
+    assert not np.array_equal(branches.target_positions[3], branches.target_positions[0])
     with pytest.raises(IndexError, match="copy must be in 0..1"):
         world.replicate(2, 1)
+    swapped = World(config, 2)
+    swapped.load_copies(world, [1, 0])  # any copies, in any order
+    np.testing.assert_array_equal(swapped.log_odds, world.log_odds[::-1])
+    with pytest.raises(ValueError, match="needs 2 copies"):
+        swapped.load_copies(world, [0])
+    with pytest.raises(ValueError, match="another scenario"):
+        swapped.load_copies(World(config.replace(max_steps=config.max_steps + 1), 1), [0, 0])

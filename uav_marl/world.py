@@ -376,20 +376,31 @@ class World:
         draw another future."""
         if not 0 <= b < self.batch:
             raise IndexError(f"copy must be in 0..{self.batch - 1}, got {b}")
+        out = World(self.config, k)
+        out.load_copies(self, [b] * k)
+        return out
+
+    def load_copies(self, source: World, copies: Sequence[int]) -> None:
+        """Make copy ``j`` of this world the state of copy ``copies[j]`` of ``source`` (a world of the
+        same scenario), arrays and generators copied (``replicate``)."""
         import copy as _copy
 
-        out = World(self.config, k)
+        if len(copies) != self.batch:
+            raise ValueError(f"load_copies needs {self.batch} copies (one per copy), got {len(copies)}")
+        if source.config != self.config:
+            raise ValueError("load_copies: the source world has another scenario")
+        index = np.asarray(copies, dtype=np.int64)
         for name in _STATE_ARRAYS:
-            setattr(out, name, np.repeat(getattr(self, name)[b : b + 1], k, axis=0))
-        out.reward_parts = tuple(np.repeat(p[b : b + 1], k, axis=0) for p in self.reward_parts)
-        out.t = self.t
-        out.target_rngs = [_copy.deepcopy(self.target_rngs[b]) for _ in range(k)]
-        out.sensor_rngs = [_copy.deepcopy(self.sensor_rngs[b]) for _ in range(k)]
-        adjacency = np.repeat(self.adjacency[b : b + 1], k, axis=0)
+            setattr(self, name, getattr(source, name)[index])  # fancy indexing copies
+        self.reward_parts = tuple(p[index] for p in source.reward_parts)
+        self.t = source.t
+        self.target_rngs = [_copy.deepcopy(source.target_rngs[i]) for i in index]
+        self.sensor_rngs = [_copy.deepcopy(source.sensor_rngs[i]) for i in index]
+        self._uav_uav = batched_distance(self.uav_positions, self.uav_positions)
+        adjacency = source.adjacency[index]
         adjacency.setflags(write=False)
-        out._hood = belief.Neighbourhood(adjacency, check=False)
-        out.adjacency = out._hood.adjacency
-        return out
+        self._hood = belief.Neighbourhood(adjacency, check=False)
+        self.adjacency = self._hood.adjacency
 
     def copy(self, b: int = 0) -> WorldCopy:
         """Copy ``b`` read as one episode (no data is copied)."""
@@ -414,10 +425,9 @@ class World:
         return metrics.episode_metrics(self.target_observed_steps[b], self.coverage[b], self.t)
 
 
-#: The per-copy arrays of a world's state besides ``adjacency`` and ``reward_parts`` (``replicate``).
+#: The per-copy arrays of a world's state besides ``adjacency`` and ``reward_parts`` (``load_copies``).
 _STATE_ARRAYS = ("uav_positions", "target_positions", "target_cells", "waypoints", "log_odds", "search_status",
-                 "coverage", "target_observed_steps", "local_exploration", "_uav_uav", "uav_locations", "rewards",
-                 "masks")
+                 "coverage", "target_observed_steps", "local_exploration", "uav_locations", "rewards", "masks")
 
 #: The per-copy arrays a ``WorldCopy`` reads (copy ``b`` of each).
 COPY_ARRAYS = ("uav_positions", "target_positions", "target_cells", "waypoints", "log_odds", "search_status",
