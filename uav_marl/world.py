@@ -425,14 +425,13 @@ class World:
         return metrics.episode_metrics(self.target_observed_steps[b], self.coverage[b], self.t)
 
 
-#: The per-copy arrays of a world's state besides ``adjacency`` and ``reward_parts`` (``load_copies``).
-_STATE_ARRAYS = ("uav_positions", "target_positions", "target_cells", "waypoints", "log_odds", "search_status",
-                 "coverage", "target_observed_steps", "local_exploration", "uav_locations", "rewards", "masks")
-
 #: The per-copy arrays a ``WorldCopy`` reads (copy ``b`` of each).
 COPY_ARRAYS = ("uav_positions", "target_positions", "target_cells", "waypoints", "log_odds", "search_status",
                "coverage", "target_observed_steps", "local_exploration", "adjacency", "uav_locations", "rewards",
                "masks")
+#: The per-copy arrays of a world's state but ``adjacency`` (read-only, a neighbourhood's) and
+#: ``reward_parts`` (a tuple): what ``load_copies`` takes.
+_STATE_ARRAYS = tuple(name for name in COPY_ARRAYS if name != "adjacency")
 
 
 class WorldCopy:
