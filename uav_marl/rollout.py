@@ -91,6 +91,21 @@ def select_actions(probs: np.ndarray, masks: np.ndarray, mode: str, rng: np.rand
     raise ValueError(f"action mode must be one of {', '.join(ACTION_MODES)}, got {mode!r}")
 
 
+def policy_actions(predictor, world: World, obs: np.ndarray, mode: str,
+                   rngs: Sequence[np.random.Generator] | None = None, state=None,
+                   episode_start: np.ndarray | None = None):
+    """A policy predictor's actions ``(B, n)`` for every copy of ``world`` (``obs``, its
+    ``observations()``), picked by ``mode`` (``rngs``: one generator per copy, for ``sample``); also
+    the probabilities ``(B, n, 9)`` and the next recurrent state."""
+    b, n = world.masks.shape[:2]
+    probs, state = predictor.action_probabilities(obs.reshape(-1, *obs.shape[2:]),
+                                                  world.masks.reshape(-1, world.masks.shape[-1]), state, episode_start)
+    probs = probs.reshape(b, n, -1)
+    actions = np.stack([select_actions(probs[k], world.masks[k], mode, None if rngs is None else rngs[k],
+                                       world.uav_positions[k]) for k in range(b)])
+    return actions, probs, state
+
+
 def colocated_rank(cells: np.ndarray) -> np.ndarray:
     """For each UAV, how many lower-index UAVs share its cell (0 for the first one in a cell)."""
     same = (cells[:, None, :] == cells[None, :, :]).all(axis=-1)
@@ -246,12 +261,7 @@ def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], metho
     for _ in range(horizon):
         obs = world.observations()
         if policy:
-            masks = world.masks.reshape(-1, world.masks.shape[-1])
-            probs, state = predictor.action_probabilities(obs.reshape(-1, *obs.shape[2:]), masks, state,
-                                                          episode_start)
-            probs = probs.reshape(len(seeds), n, -1)
-            actions = np.stack([select_actions(probs[k], world.masks[k], mode, rngs[k], world.uav_positions[k])
-                                for k in range(len(seeds))])
+            actions, _, state = policy_actions(predictor, world, obs, mode, rngs, state, episode_start)
         else:
             actions = np.empty((len(seeds), n), dtype=np.int64)
             for k, p in enumerate(team):

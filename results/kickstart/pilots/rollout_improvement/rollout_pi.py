@@ -12,7 +12,11 @@ improved policy's), the labels are cloned into the policy with a small step, and
 evaluated on the validation seeds.
 
     python rollout_pi.py POLICY.json OUT_DIR [--episodes 48] [--horizon 10] [--every 4] [--futures 4]
-        [--belief] [--w-expl W] [--z Z] [--soft TAU] [--weights PREVIOUS_ROUND.pt]
+        [--belief] [--w-expl W] [--z Z] [--soft TAU]
+
+With ``--soft`` the team plays the policy itself and the policy moves towards ``pi exp(gain / TAU)``
+on the labelled states instead. The result is ``OUT_DIR/policy.json`` (the shipped format): the
+``POLICY.json`` of a next round.
 """
 from __future__ import annotations
 
@@ -27,17 +31,9 @@ import numpy as np
 from uav_marl.config import get_scenario
 from uav_marl.imitation import Demonstrations, clone
 from uav_marl.predictors import load_policy
-from uav_marl.rollout import run_episodes, select_actions
+from uav_marl.rollout import policy_actions, run_episodes
 from uav_marl.threads import limit_threads
 from uav_marl.world import World
-
-
-def policy_actions(pred, w: World) -> np.ndarray:
-    obs = w.observations()
-    n = w.config.n_uavs
-    probs, _ = pred.action_probabilities(obs.reshape(-1, *obs.shape[2:]), w.masks.reshape(-1, w.masks.shape[-1]))
-    probs = probs.reshape(w.batch, n, -1)
-    return np.stack([select_actions(probs[k], w.masks[k], "spread", None, w.uav_positions[k]) for k in range(w.batch)])
 
 
 def score(w: World, w_expl: float = 1.0) -> np.ndarray:
@@ -98,7 +94,7 @@ def improved_actions(pred, world: World, base: np.ndarray, horizon: int, futures
     start = score(w, w_expl)
     w.step(np.tile(first, (futures, 1)), check=False)
     for _ in range(min(horizon, world.config.max_steps - world.t) - 1):
-        w.step(policy_actions(pred, w), check=False)
+        w.step(policy_actions(pred, w, w.observations(), "spread")[0], check=False)
     per_future = np.full((futures, n, 9), np.nan)
     per_future[:, uav, act] = (score(w, w_expl) - start).reshape(futures, k)
     diff = per_future - per_future[:, np.arange(n), base][:, :, None]  # paired by future
@@ -121,15 +117,15 @@ def label_episodes(pred, config, seeds, horizon: int, every: int, futures: int, 
         world.reset([s])
         o_ep, m_ep, a_ep = [], [], []
         for t in range(config.max_steps):
-            base = policy_actions(pred, world)[0]
-            obs = world.observations()[0]
+            observations = world.observations()
+            actions, probs, _ = policy_actions(pred, world, observations, "spread")
+            base, obs = actions[0], observations[0]
             if t % every == 0:
                 best, gain = improved_actions(pred, world, base, horizon, futures, (s, t), belief_targets, w_expl, z)
                 changed.append(best != base)
                 gains.append(gain)
-                probs, _ = pred.action_probabilities(obs, world.masks[0])
                 soft["obs"].append(obs), soft["masks"].append(world.masks[0].copy())
-                soft["probs"].append(probs), soft["gains"].append(gain)
+                soft["probs"].append(probs[0]), soft["gains"].append(gain)
             else:
                 best = base
             o_ep.append(obs), m_ep.append(world.masks[0].astype(np.int8)), a_ep.append(best)
@@ -201,17 +197,12 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=3e-4)
     ap.add_argument("--seed-base", type=int, default=3_000_000)
     ap.add_argument("--val-episodes", type=int, default=100)
-    ap.add_argument("--weights", default=None, help="start from these weights (a previous round's policy_after.pt)")
     a = ap.parse_args()
     limit_threads(1)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     config = get_scenario("train")
-    pred = load_policy(a.policy)
-    if a.weights:  # a previous round's result (policy_after.pt) on the same architecture
-        import torch as th
-
-        pred.policy.load_state_dict(th.load(a.weights, weights_only=True))
+    pred = load_policy(a.policy)  # a previous round's OUT/policy.json starts the next round
     started = time.perf_counter()
     seeds = [a.seed_base + k for k in range(a.episodes)]
     base_rows = run_episodes(pred, config, seeds, method="mappo-dagger-aco", action_mode="spread", batch=50)
@@ -238,9 +229,6 @@ def main() -> None:
         stats = clone(pred.policy, demos, epochs=a.epochs, learning_rate=a.lr, batch_size=512)
         summary["clone"] = {k: v for k, v in stats.items() if k != "history"}
     summary["validation_after"] = evaluate(pred, config, val, "after")
-    import torch as th
-
-    th.save(pred.policy.state_dict(), out / "policy_after.pt")  # for --weights of the next round
     export(pred.policy, a.policy, out, summary)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
