@@ -164,7 +164,10 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
             curve_path.unlink()
         model = build_model(spec.algo, venv, params, seed=spec.seed, device=spec.device,
                             tensorboard_log=spec.tensorboard)
-        if params.teacher is not None:  # imitation first; the clone is checkpoint 0
+        if spec.init_from is not None:  # another run's weights are checkpoint 0 (no cloning)
+            write_json(run_dir / "init.json", init_from_run(model, venv, spec.init_from, spec.device))
+            save_checkpoint(model, run_dir / "checkpoints", 0, keep=spec.keep_checkpoints)
+        elif params.teacher is not None:  # imitation first; the clone is checkpoint 0
             write_json(run_dir / "imitation.json", warm_start(model, spec, config, params, progress))
             save_checkpoint(model, run_dir / "checkpoints", 0, keep=spec.keep_checkpoints)
     per_rollout = params.n_envs * params.n_steps
@@ -175,6 +178,7 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
             # SB3 collects whole rollouts: the run takes the budget up to the next rollout.
             "timesteps_env_run": -(-spec.timesteps // per_rollout) * per_rollout,
             "eval_modes": list(spec.eval_modes), **{name: getattr(spec, name) for name in CADENCE_DEFAULTS},
+            "init_from": spec.init_from,
             "config": config.to_dict(), "params": dataclasses.asdict(params),
             "command_line": command_line or shlex.join(sys.argv), "versions": _versions(),
         }
@@ -226,6 +230,41 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
     write_json(run_dir / "final_eval.json", final)
     venv.close()
     return final
+
+
+def init_from_run(model, venv, source: str | Path, device: str = "cpu") -> dict:
+    """Start ``model`` from another run: the policy's weights (actor and critic) of ``source``'s
+    newest checkpoint that loads, and its reward normaliser's running statistics; the optimizer,
+    the PPO settings and the environment copies are the new run's own. The networks must have the
+    same shapes (the same observation, ``hidden``, ``channels``, ...). Returns what ``init.json``
+    records. Fine-tuning a finished run with other settings, which ``--resume`` refuses."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    source = Path(source)
+    try:
+        meta = json.loads((source / "run.json").read_text())
+        source_algo = meta["algo"]
+        source_params = check_train_params(source_algo, meta["params"])
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise UsageError(f"--init-from: {source} is not a run folder with a readable run.json "
+                         f"({type(exc).__name__}: {exc})") from None
+    if registry.get(source_algo).policy_class() is not type(model.policy):
+        raise UsageError(f"--init-from: {source} is a {source_algo} run, whose policy is not this run's "
+                         f"({type(model.policy).__name__}); start from a run of the same family")
+    loaded = _load_checkpoint(source, source_algo, venv, source_params.normalize_reward, device)
+    if loaded is None:
+        raise UsageError(f"--init-from: {source} has no checkpoint that loads (checkpoints/model_*.zip)")
+    source_model, steps, source_env = loaded
+    try:
+        model.policy.load_state_dict(source_model.policy.state_dict())
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[:3]
+        raise UsageError(f"--init-from: {source}'s network does not fit this run's (observation, hidden, "
+                         f"channels, lstm_hidden must match): {' '.join(first)}") from None
+    if isinstance(venv, VecNormalize) and isinstance(source_env, VecNormalize):
+        venv.ret_rms = source_env.ret_rms
+    return {"source": str(source), "source_algo": source_algo, "source_env_steps": steps,
+            "reward_normaliser": isinstance(venv, VecNormalize) and isinstance(source_env, VecNormalize)}
 
 
 def warm_start(model, spec: RunSpec, config: ScenarioConfig, params: TrainParams, progress: bool = False) -> dict:
@@ -380,13 +419,18 @@ def _train(args) -> None:
         except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, AttributeError, TypeError) as exc:
             raise UsageError(f"{run_json} cannot be read ({type(exc).__name__}: {exc}); remove the run folder "
                              "to start again") from None
+    init_from = args.init_from if args.init_from is not None else saved.get("init_from")
+    if saved.get("init_from") is not None and init_from != saved["init_from"]:
+        raise UsageError(f"--init-from: {run_json.parent} was started from {saved['init_from']}; resume it with "
+                         f"the same (or omit the flag), got {init_from}")
     default = registry.get(args.algo).timesteps
     timesteps = args.timesteps if args.timesteps is not None else saved.get(
         "timesteps_env", 100_000 if default is None else default)
     cadence = {name: getattr(args, name) if getattr(args, name) is not None else saved.get(name, value)
                for name, value in CADENCE_DEFAULTS.items()}
     spec = RunSpec(args.algo, args.scenario, args.seed, timesteps, args.out, params, **cadence,
-                   keep_checkpoints=args.keep_checkpoints, device=args.device, tensorboard=args.tensorboard)
+                   keep_checkpoints=args.keep_checkpoints, device=args.device, tensorboard=args.tensorboard,
+                   init_from=init_from)
     final = train(spec, resume=args.resume, threads=args.threads)
     for mode, m in final.items():
         print(f"{spec.directory} [{mode}]: episode reward per UAV {m['mean_uav_return']:.1f}, observation rate "
@@ -415,6 +459,10 @@ def add_commands(sub) -> None:
     t.add_argument("--out", default="runs/train", help="folder of run folders")
     t.add_argument("--params", default=None, help="JSON file of TrainParams (e.g. from uav-marl tune)")
     t.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    t.add_argument("--init-from", default=None, metavar="RUN_DIR",
+                   help="start from another run's newest checkpoint (its actor, critic and reward normaliser; "
+                        "the same network shapes), with this run's own settings, instead of a fresh network or "
+                        "cloning: fine-tuning a finished run with other PPO settings, which --resume refuses")
     t.add_argument("--eval-every", type=int, default=None,
                    help="environment steps between evaluations (default 10000, or the run's own on --resume)")
     t.add_argument("--eval-episodes", type=int, default=None,

@@ -224,6 +224,8 @@ class RunSpec:
     eval_modes: tuple[str, ...] = ACTION_MODES
     device: str = "cpu"
     tensorboard: str | None = None  # a folder for SB3's TensorBoard logs (``tensorboard_log``)
+    # another run's folder: a new run starts from its newest checkpoint's weights (``learning.init_from_run``)
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
         registry.get(self.algo)

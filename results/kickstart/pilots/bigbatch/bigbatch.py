@@ -1,0 +1,17 @@
+"""Pilot: PPO with large rollouts from the DAgger policy (``results/kickstart/README.md``, "Large-batch PPO").
+
+The advantage's action-dependent part is 0.08 of its spread at ``mappo-dagger-aco`` (``../advantage_snr``),
+about 1.5 standard errors per rollout of 800 environment steps: here one rollout is 32,000 (64 world
+copies x 500 steps, 160,000 agent transitions; about 10 standard errors), with few, large minibatches.
+Started from the shipped ``mappo-dagger-aco`` seed 0 (``--init-from``), on ``mappo-dagger-kick-aco``'s
+training reward (exploration paid ten times), the critic refitted for two rollouts with the actor
+frozen, and a constant distillation weight of 0.3 (one pass per rollout) as the only tie to ACO.
+"""
+from uav_marl.registry import register
+
+register("pilot-bigbatch", variant_of="mappo-dagger-kick-aco",
+         defaults={"n_envs": 64, "n_steps": 500, "batch_size": 16_000, "n_epochs": 4, "learning_rate": 1e-4,
+                   "clip_range": 0.1, "critic_warmup": 64_000, "dagger_until": 0, "distill_coef": 0.3,
+                   "distill_floor": 0.3, "distill_until": 1, "distill_epochs": 1},
+         timesteps=1_024_000, cost=10.0,
+         description="pilot: mappo-dagger-kick-aco's reward, PPO with 32,000 environment steps per rollout")
