@@ -455,3 +455,59 @@ def test_tensorboard_logs_through_sb3(tmp_path):
     train(spec, progress=False)
     events = list((tmp_path / "tb").rglob("events.out.tfevents.*"))
     assert events and events[0].parent.name.startswith("train__ippo__0")
+
+
+def test_init_from_starts_a_new_run_at_another_runs_weights_and_normaliser(tmp_path, capsys):
+    import pickle
+
+    from stable_baselines3 import PPO
+
+    from uav_marl.cli import main
+    from uav_marl.errors import UsageError
+
+    cadence = dict(eval_every=16, eval_episodes=1, final_eval_episodes=1, checkpoint_every=16,
+                   overrides=dict(max_steps=10))
+    train(RunSpec("ippo", "train", 0, 32, str(tmp_path / "a"), dict(TINY), **cadence), progress=False)
+    source = tmp_path / "a" / "train__ippo__0"
+    # Other PPO settings and copies, which --resume would refuse, and a distillation (the env then
+    # labels each step with the teacher's action: other observation spaces); the same network.
+    other = dict(TINY, learning_rate=1e-3, n_envs=3, n_epochs=2, teacher="acmommt", distill_coef=0.5)
+    train(RunSpec("ippo", "train", 0, 16, str(tmp_path / "b"), other, init_from=str(source), **cadence),
+          progress=False)
+    run = tmp_path / "b" / "train__ippo__0"
+    init = json.loads((run / "init.json").read_text())
+    assert init["source_env_steps"] == 32 and init["source_algo"] == "ippo" and init["reward_normaliser"]
+    assert json.loads((run / "run.json").read_text())["init_from"] == str(source)
+    assert not (run / "imitation.json").exists()  # the source's weights, not a clone
+    start = PPO.load(run / "checkpoints" / "model_000000000.zip")
+    end = PPO.load(source / "checkpoints" / "model_000000032.zip")
+    assert start.learning_rate == 1e-3 and start.n_epochs == 2 and start.n_envs == 3 * end.n_envs // 2
+    for key, value in end.policy.state_dict().items():
+        assert torch.equal(start.policy.state_dict()[key], value), key
+    def normaliser(path):  # VecNormalize.load without attaching a venv
+        with open(path, "rb") as f:
+            return pickle.load(f)
+
+    norm = normaliser(run / "checkpoints" / "vecnormalize_000000000.pkl")
+    norm_source = normaliser(source / "checkpoints" / "vecnormalize_000000032.pkl")
+    assert norm.ret_rms.count == norm_source.ret_rms.count > 1 and norm.ret_rms.var == norm_source.ret_rms.var
+    # What does not fit is refused before anything is written.
+    for params, algo, pattern in ((dict(TINY, hidden=16), "ippo", "does not fit"),
+                                  (dict(TINY), "mappo", "not of mappo's family")):
+        with pytest.raises(UsageError, match=pattern):
+            train(RunSpec(algo, "train", 0, 16, str(tmp_path / "c"), params, init_from=str(source), **cadence),
+                  progress=False)
+    with pytest.raises(UsageError, match="not a run folder"):
+        train(RunSpec("ippo", "train", 1, 16, str(tmp_path / "c"), dict(TINY), init_from=str(tmp_path), **cadence),
+              progress=False)
+    # The command line: a resume keeps the run's source and refuses another.
+    params = tmp_path / "p.json"
+    params.write_text(json.dumps({"ippo": other}))
+    args = ["train", "--algo", "ippo", "--timesteps", "16", "--eval-every", "16", "--checkpoint-every", "16",
+            "--eval-episodes", "1", "--params", str(params), "--out", str(tmp_path / "d"), "--init-from", str(source)]
+    assert main(args) == 0
+    capsys.readouterr()
+    assert main(["train", "--algo", "ippo", "--resume", "--out", str(tmp_path / "d"),
+                 "--init-from", str(tmp_path / "b" / "train__ippo__0")]) == 2
+    assert "was started from" in capsys.readouterr().err
+    assert main(["train", "--algo", "ippo", "--resume", "--timesteps", "32", "--out", str(tmp_path / "d")]) == 0

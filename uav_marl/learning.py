@@ -82,8 +82,18 @@ def make_training_env(config: ScenarioConfig, algo: str, params: TrainParams):
 
 def _load_checkpoint(run_dir: Path, algo: str, venv, normalize: bool, device: str):
     """The newest checkpoint that loads (with its normaliser when the run normalises rewards);
-    damaged ones are reported and skipped. Returns ``(model, env_steps, venv)`` or ``None``."""
+    damaged ones are reported and skipped. Returns ``(model, env_steps, venv)`` or ``None``.
+    ``venv=None``: the model is loaded without an env (another run's, whose spaces may differ:
+    ``init_from_run``) and the normaliser is returned unattached."""
+    import pickle
+
     from stable_baselines3.common.vec_env import VecNormalize
+
+    def normaliser(path):
+        if venv is not None:
+            return VecNormalize.load(path, venv.venv)
+        with open(path, "rb") as f:  # VecNormalize.load without set_venv
+            return pickle.load(f)
 
     for path, steps in checkpoints(run_dir / "checkpoints"):
         norm = run_dir / "checkpoints" / f"vecnormalize_{steps:09d}.pkl"
@@ -92,8 +102,9 @@ def _load_checkpoint(run_dir: Path, algo: str, venv, normalize: bool, device: st
                   "falling back to an earlier one", file=sys.stderr)
             continue
         try:
-            env = VecNormalize.load(norm, venv.venv) if normalize else venv
-            model = registry.get(algo).algorithm_class().load(path, env=env, device=device)
+            env = normaliser(norm) if normalize else venv
+            model = registry.get(algo).algorithm_class().load(path, env=env if venv is not None else None,
+                                                              device=device)
         except Exception as exc:  # a truncated or corrupted file
             print(f"{run_dir.name}: checkpoint {path.name} does not load ({type(exc).__name__}); "
                   "falling back to an earlier one", file=sys.stderr)
@@ -165,7 +176,7 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         model = build_model(spec.algo, venv, params, seed=spec.seed, device=spec.device,
                             tensorboard_log=spec.tensorboard)
         if spec.init_from is not None:  # another run's weights are checkpoint 0 (no cloning)
-            write_json(run_dir / "init.json", init_from_run(model, venv, spec.init_from, spec.device))
+            write_json(run_dir / "init.json", init_from_run(model, venv, spec.init_from, spec.algo, spec.device))
             save_checkpoint(model, run_dir / "checkpoints", 0, keep=spec.keep_checkpoints)
         elif params.teacher is not None:  # imitation first; the clone is checkpoint 0
             write_json(run_dir / "imitation.json", warm_start(model, spec, config, params, progress))
@@ -232,12 +243,14 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
     return final
 
 
-def init_from_run(model, venv, source: str | Path, device: str = "cpu") -> dict:
-    """Start ``model`` from another run: the policy's weights (actor and critic) of ``source``'s
-    newest checkpoint that loads, and its reward normaliser's running statistics; the optimizer,
-    the PPO settings and the environment copies are the new run's own. The networks must have the
-    same shapes (the same observation, ``hidden``, ``channels``, ...). Returns what ``init.json``
-    records. Fine-tuning a finished run with other settings, which ``--resume`` refuses."""
+def init_from_run(model, venv, source: str | Path, algo: str, device: str = "cpu") -> dict:
+    """Start ``model`` (of the learned method ``algo``) from another run: the policy's weights
+    (actor and critic) of ``source``'s newest checkpoint that loads, and its reward normaliser's
+    running statistics; the optimizer, the PPO settings and the environment copies (and whether
+    the env labels steps with a teacher's action) are the new run's own. The networks must have
+    the same shapes (the same observation, ``hidden``, ``channels``, ...). Returns what
+    ``init.json`` records. Fine-tuning a finished run with other settings, which ``--resume``
+    refuses."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     source = Path(source)
@@ -248,10 +261,15 @@ def init_from_run(model, venv, source: str | Path, device: str = "cpu") -> dict:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise UsageError(f"--init-from: {source} is not a run folder with a readable run.json "
                          f"({type(exc).__name__}: {exc})") from None
-    if registry.get(source_algo).policy_class() is not type(model.policy):
-        raise UsageError(f"--init-from: {source} is a {source_algo} run, whose policy is not this run's "
-                         f"({type(model.policy).__name__}); start from a run of the same family")
-    loaded = _load_checkpoint(source, source_algo, venv, source_params.normalize_reward, device)
+
+    def family(name):
+        spec = registry.get(name)
+        return spec.algorithm_class(), spec.policy_class(), spec.centralised, spec.recurrent
+
+    if family(source_algo) != family(algo):
+        raise UsageError(f"--init-from: {source} is a {source_algo} run, not of {algo}'s family (algorithm, "
+                         "policy, centralised critic, recurrence); start from a run of the same family")
+    loaded = _load_checkpoint(source, source_algo, None, source_params.normalize_reward, device)
     if loaded is None:
         raise UsageError(f"--init-from: {source} has no checkpoint that loads (checkpoints/model_*.zip)")
     source_model, steps, source_env = loaded

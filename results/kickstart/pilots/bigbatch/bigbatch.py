@@ -15,3 +15,8 @@ register("pilot-bigbatch", variant_of="mappo-dagger-kick-aco",
                    "distill_floor": 0.3, "distill_until": 1, "distill_epochs": 1},
          timesteps=1_024_000, cost=10.0,
          description="pilot: mappo-dagger-kick-aco's reward, PPO with 32,000 environment steps per rollout")
+# The same without the distillation: does PPO hold (or raise) the DAgger policy when its rollouts
+# are large enough, with nothing tying it to ACO?
+register("pilot-bigbatch-nodistill", variant_of="pilot-bigbatch",
+         defaults={"distill_coef": 0.0, "distill_floor": 0.0},
+         description="pilot: pilot-bigbatch without the distillation to ACO")
