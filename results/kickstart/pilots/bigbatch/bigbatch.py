@@ -20,3 +20,9 @@ register("pilot-bigbatch", variant_of="mappo-dagger-kick-aco",
 register("pilot-bigbatch-nodistill", variant_of="pilot-bigbatch",
          defaults={"distill_coef": 0.0, "distill_floor": 0.0},
          description="pilot: pilot-bigbatch without the distillation to ACO")
+# And with a larger step on those rollouts (SB3's clip 0.2, three times the learning rate, ten
+# epochs): is there an improvement of the training return in the direction PPO finds?
+register("pilot-bigbatch-bigstep", variant_of="pilot-bigbatch-nodistill",
+         defaults={"learning_rate": 3e-4, "n_epochs": 10, "clip_range": 0.2},
+         timesteps=640_000, cost=6.0,
+         description="pilot: pilot-bigbatch-nodistill with learning rate 3e-4, 10 epochs, clip 0.2")

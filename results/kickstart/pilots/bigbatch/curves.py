@@ -1,0 +1,19 @@
+"""The pilots' learning curves: training rollouts (sampled) and the periodic evaluation (10 fixed
+episodes, seeds 20000 + k) per 64,000 environment steps. ``python curves.py RUN_DIR [RUN_DIR ...]``."""
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+COLUMNS = ["mean_uav_return", "observation_rate", "exploration_rate", "entropy"]
+
+for run in sys.argv[1:]:
+    curve = pd.read_csv(Path(run) / "learning_curve.csv")
+    print(Path(run).name)
+    rollouts = curve[curve.source == "rollout"].copy()
+    rollouts["bin"] = (rollouts.env_steps - 1) // 64_000 * 64_000
+    print(rollouts.groupby("bin")[COLUMNS + ["episodes"]].agg(
+        {**{c: "mean" for c in COLUMNS}, "episodes": "sum"}).round(4).to_string())
+    evals = curve[curve.source.isin(["eval", "teacher"]) & curve.action_mode.isin(["sample", "spread", "native"])]
+    print(evals.pivot_table(index="env_steps", columns="action_mode",
+                            values=["observation_rate", "exploration_rate"]).round(3).to_string())
