@@ -386,13 +386,14 @@ def test_resume_keeps_the_runs_cadence_and_settings_and_says_when_it_starts_over
     params.write_text(json.dumps({"ippo": TINY}))
     out = str(tmp_path / "runs")
     first = ["train", "--algo", "ippo", "--timesteps", "16", "--eval-every", "16", "--checkpoint-every", "16",
-             "--eval-episodes", "1", "--params", str(params), "--out", out]
+             "--eval-episodes", "1", "--keep-checkpoints", "1", "--params", str(params), "--out", out]
     assert main(first) == 0
     run = tmp_path / "runs" / "train__ippo__0"
-    # --resume alone: the run's own parameters and cadence; a larger budget extends it.
+    # --resume alone: the run's own parameters, cadence and checkpoints kept; a larger budget extends it.
     assert main(["train", "--algo", "ippo", "--resume", "--timesteps", "32", "--out", out]) == 0
     meta = json.loads((run / "run.json").read_text())
     assert meta["eval_every"] == 16 and meta["params"]["hidden"] == TINY["hidden"] and meta["timesteps_env"] == 32
+    assert [p.name for p in (run / "checkpoints").glob("model_*.zip")] == ["model_000000032.zip"]
     capsys.readouterr()
     assert main(["train", "--algo", "ippo", "--resume", "--eval-every", "8", "--out", out]) == 2
     assert "started with --eval-every 16" in capsys.readouterr().err

@@ -189,7 +189,7 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
             # SB3 collects whole rollouts: the run takes the budget up to the next rollout.
             "timesteps_env_run": -(-spec.timesteps // per_rollout) * per_rollout,
             "eval_modes": list(spec.eval_modes), **{name: getattr(spec, name) for name in CADENCE_DEFAULTS},
-            "init_from": spec.init_from,
+            "init_from": spec.init_from, "keep_checkpoints": spec.keep_checkpoints,
             "config": config.to_dict(), "params": dataclasses.asdict(params),
             "command_line": command_line or shlex.join(sys.argv), "versions": _versions(),
         }
@@ -446,8 +446,10 @@ def _train(args) -> None:
         "timesteps_env", 100_000 if default is None else default)
     cadence = {name: getattr(args, name) if getattr(args, name) is not None else saved.get(name, value)
                for name, value in CADENCE_DEFAULTS.items()}
+    # the run's own (a run started for small folders stays small); another number on --resume is allowed
+    keep = args.keep_checkpoints if args.keep_checkpoints is not None else saved.get("keep_checkpoints")
     spec = RunSpec(args.algo, args.scenario, args.seed, timesteps, args.out, params, **cadence,
-                   keep_checkpoints=args.keep_checkpoints, device=args.device, tensorboard=args.tensorboard,
+                   keep_checkpoints=keep, device=args.device, tensorboard=args.tensorboard,
                    init_from=init_from)
     final = train(spec, resume=args.resume, threads=args.threads)
     for mode, m in final.items():
@@ -490,7 +492,8 @@ def add_commands(sub) -> None:
     t.add_argument("--tensorboard", default=None, metavar="DIR",
                    help="write SB3's TensorBoard logs (losses, imitation/*) under DIR (needs the tensorboard extra)")
     t.add_argument("--keep-checkpoints", type=int, default=None,
-                   help="keep only the newest N checkpoints (small run folders to commit; default: all)")
+                   help="keep only the newest N checkpoints (small run folders to commit; default: all, "
+                        "or the run's own on --resume)")
     t.add_argument("--threads", type=int, default=1, help="torch and BLAS threads")
     t.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"),
                    help="torch device (auto = CUDA when torch sees it)")
