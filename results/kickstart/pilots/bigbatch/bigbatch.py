@@ -26,3 +26,9 @@ register("pilot-bigbatch-bigstep", variant_of="pilot-bigbatch-nodistill",
          defaults={"learning_rate": 3e-4, "n_epochs": 10, "clip_range": 0.2},
          timesteps=640_000, cost=6.0,
          description="pilot: pilot-bigbatch-nodistill with learning rate 3e-4, 10 epochs, clip 0.2")
+# Does the drift follow the reward's price? At w_explore 10 the training reward values one unit of
+# observation far above one of exploration, and both runs above trade exploration for observation;
+# with exploration paid three times more, the same PPO should drift the other way if it follows
+# the reward at all.
+register("pilot-bigbatch-explore30", variant_of="pilot-bigbatch-nodistill", overrides={"w_explore": 30.0},
+         description="pilot: pilot-bigbatch-nodistill on a reward paying exploration 30 times")
