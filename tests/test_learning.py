@@ -409,6 +409,10 @@ def test_resume_keeps_the_runs_cadence_and_settings_and_says_when_it_starts_over
               resume=True, progress=False)
     train(spec, resume=True, progress=False)
     assert "no checkpoint to resume from; starting from 0" in capsys.readouterr().err
+    # The API too keeps the run's --keep-checkpoints where the spec gives none; another is recorded.
+    assert [p.name for p in (run / "checkpoints").glob("model_*.zip")] == ["model_000000032.zip"]
+    assert main(["train", "--algo", "ippo", "--resume", "--keep-checkpoints", "2", "--out", out]) == 0
+    assert json.loads((run / "run.json").read_text())["keep_checkpoints"] == 2
 
 
 @pytest.mark.parametrize("layout", [{}, {"channels_last": True}], ids=["channels_first", "channels_last"])

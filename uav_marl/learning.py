@@ -151,7 +151,7 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
     if run_dir.exists() and not resume and any(run_dir.iterdir()):
         raise UsageError(f"{run_dir} exists; pass --resume to continue it or choose another --out/--seed")
     if resume and meta_path.exists():
-        _check_same_run(meta_path, spec, params)
+        spec = _check_same_run(meta_path, spec, params)
     if resume and final_path.exists() and (run_dir / "final_eval.json").exists():
         # (a run extended to a larger budget by ``_check_same_run`` has its final evaluation set aside)
         print(f"{run_dir}: already finished")
@@ -310,8 +310,10 @@ def teacher_curve_row(teacher: str, config: ScenarioConfig, seeds: Sequence[int]
     return row
 
 
-def _check_same_run(meta_path: Path, spec: RunSpec, params: TrainParams) -> None:
-    """A resume must continue the run that was started: same algorithm, scenario, parameters."""
+def _check_same_run(meta_path: Path, spec: RunSpec, params: TrainParams) -> RunSpec:
+    """A resume must continue the run that was started: same algorithm, scenario, parameters.
+    Returns ``spec`` with the run's own ``keep_checkpoints`` where it gives none (a run started for
+    small folders stays small); another number is allowed, and recorded."""
     try:
         meta = json.loads(meta_path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -326,12 +328,18 @@ def _check_same_run(meta_path: Path, spec: RunSpec, params: TrainParams) -> None
         if name in meta and meta[name] != getattr(spec, name):
             raise UsageError(f"{meta_path.parent} was started with --{name.replace('_', '-')} {meta[name]}; "
                              f"resume it with the same (or omit the flag), got {getattr(spec, name)}")
+    if spec.keep_checkpoints is None:
+        spec = dataclasses.replace(spec, keep_checkpoints=meta.get("keep_checkpoints"))
+    elif spec.keep_checkpoints != meta.get("keep_checkpoints"):
+        meta["keep_checkpoints"] = spec.keep_checkpoints
+        write_json(meta_path, meta)
     saved_steps = meta.get("timesteps_env")
     if isinstance(saved_steps, int) and 0 < saved_steps < spec.timesteps:
         _extend_run(meta_path, meta, spec, params)
     elif saved_steps != spec.timesteps:
         raise UsageError(f"{meta_path.parent} was started for {saved_steps} environment steps; resume it "
                          f"with --timesteps {saved_steps} (or omit --timesteps), or a larger budget to extend it")
+    return spec
 
 
 def _extend_run(meta_path: Path, meta: dict, spec: RunSpec, params: TrainParams) -> None:
@@ -446,10 +454,8 @@ def _train(args) -> None:
         "timesteps_env", 100_000 if default is None else default)
     cadence = {name: getattr(args, name) if getattr(args, name) is not None else saved.get(name, value)
                for name, value in CADENCE_DEFAULTS.items()}
-    # the run's own (a run started for small folders stays small); another number on --resume is allowed
-    keep = args.keep_checkpoints if args.keep_checkpoints is not None else saved.get("keep_checkpoints")
     spec = RunSpec(args.algo, args.scenario, args.seed, timesteps, args.out, params, **cadence,
-                   keep_checkpoints=keep, device=args.device, tensorboard=args.tensorboard,
+                   keep_checkpoints=args.keep_checkpoints, device=args.device, tensorboard=args.tensorboard,
                    init_from=init_from)
     final = train(spec, resume=args.resume, threads=args.threads)
     for mode, m in final.items():

@@ -18,7 +18,7 @@ for run in sys.argv[1:]:
         {**{c: "mean" for c in COLUMNS}, "episodes": "sum"}).round(4).to_string())
     # a straight line through the rollouts the actor moved in (past the critic warm-up): its slope per
     # 10^5 environment steps, +- its standard error from the rollout-to-rollout scatter
-    moved = rollouts[rollouts.entropy.notna() & (rollouts.env_steps > 64_000)]
+    moved = rollouts[rollouts.env_steps > 64_000]
     for column in ("mean_uav_return", "observation_rate", "exploration_rate"):
         (slope, _), cov = np.polyfit(moved.env_steps / 1e5, moved[column], 1, cov=True)
         print(f"{column}: {slope:+.4f} +- {np.sqrt(cov[0, 0]):.4f} per 10^5 steps ({len(moved)} rollouts)")
