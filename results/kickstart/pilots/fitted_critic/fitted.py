@@ -55,7 +55,7 @@ from uav_marl.world import World
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "rollout_improvement"))
-from rollout_pi import evaluate  # noqa: E402  (the sibling pilot's validation evaluation)
+from rollout_pi import evaluate, fit_distribution  # noqa: E402  (the sibling pilot's)
 
 
 def parts(w: World) -> tuple[np.ndarray, np.ndarray]:
@@ -268,16 +268,7 @@ def fit(a) -> None:
         if seeds_r:
             sets.append(collect(teacher if r == 0 else pred, teacher, config, seeds_r))
         Xa, Ma, Qa = (th.cat([s_[i] for s_ in sets]) for i in range(3))
-        policy.set_training_mode(True)
-        for _ in range(a.epochs):
-            for idx in th.randperm(len(Xa)).split(512):
-                dist = policy.get_distribution({"obs": Xa[idx], "action_mask": Ma[idx]})
-                logp = th.log(dist.distribution.probs.clamp_min(1e-12))
-                loss = -(Qa[idx] * logp).sum(dim=1).mean()
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-        policy.set_training_mode(False)
+        fit_distribution(policy, Xa, Ma, Qa, a.epochs, optimizer)
         with th.no_grad():
             agree = float((policy.get_distribution({"obs": Xa[-20000:], "action_mask": Ma[-20000:]}).distribution.probs
                            .argmax(1) == Qa[-20000:].argmax(1)).float().mean())

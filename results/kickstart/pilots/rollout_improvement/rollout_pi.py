@@ -139,6 +139,23 @@ def label_episodes(pred, config, seeds, horizon: int, every: int, futures: int, 
             {k: np.concatenate(v) for k, v in soft.items()})
 
 
+def fit_distribution(policy, X, M, Q, epochs: int, optimizer, batch_size: int = 512, generator=None) -> None:
+    """``epochs`` passes of cross-entropy from the target distributions ``Q`` (rows, 9) to the
+    policy's on windows ``X`` and masks ``M`` (tensors), minibatches in a random order."""
+    import torch as th
+
+    policy.set_training_mode(True)
+    for _ in range(epochs):
+        for idx in th.randperm(len(X), generator=generator).split(batch_size):
+            dist = policy.get_distribution({"obs": X[idx], "action_mask": M[idx]})
+            logp = th.log(dist.distribution.probs.clamp_min(1e-12))
+            loss = -(Q[idx] * logp).sum(dim=1).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+    policy.set_training_mode(False)
+
+
 def soft_update(policy, soft, tau: float, epochs: int, lr: float, batch_size: int = 512, seed: int = 0) -> dict:
     """KL-regularised policy improvement on the labelled states: cross-entropy towards
     ``q(a) ~ pi_old(a) exp(gain(a) / tau)`` over the available actions (MPO's / mirror descent's
@@ -154,17 +171,7 @@ def soft_update(policy, soft, tau: float, epochs: int, lr: float, batch_size: in
     M = th.as_tensor(masks, dtype=th.float32)
     Q = th.as_tensor(q, dtype=th.float32)
     optimizer = th.optim.Adam(policy.parameters(), lr=lr)
-    generator = th.Generator().manual_seed(seed)
-    policy.set_training_mode(True)
-    for _ in range(epochs):
-        for idx in th.randperm(len(X), generator=generator).split(batch_size):
-            dist = policy.get_distribution({"obs": X[idx], "action_mask": M[idx]})
-            logp = th.log(dist.distribution.probs.clamp_min(1e-12))
-            loss = -(Q[idx] * logp).sum(dim=1).mean()
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-    policy.set_training_mode(False)
+    fit_distribution(policy, X, M, Q, epochs, optimizer, batch_size, th.Generator().manual_seed(seed))
     kl = float((q * (np.log(np.maximum(q, 1e-12)) - np.log(np.maximum(soft["probs"], 1e-12)))).sum(axis=1).mean())
     return {"states": len(X), "tau": tau, "mean_kl_target_to_old": kl,
             "share_target_argmax_changed": float((q.argmax(1) != soft["probs"].argmax(1)).mean())}
