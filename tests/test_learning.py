@@ -516,3 +516,20 @@ def test_init_from_starts_a_new_run_at_another_runs_weights_and_normaliser(tmp_p
                  "--init-from", str(tmp_path / "b" / "train__ippo__0")]) == 2
     assert "was started from" in capsys.readouterr().err
     assert main(["train", "--algo", "ippo", "--resume", "--timesteps", "32", "--out", str(tmp_path / "d")]) == 0
+
+
+def test_a_missing_curve_value_is_written_alike_before_and_after_a_resume_rewrites_the_curve(tmp_path):
+    """The appender and the resume's rewrite (pandas) write a missing entropy the same way."""
+    from uav_marl.learning import _truncate_curve
+    from uav_marl.runs import CURVE_FIELDS, append_curve
+
+    path = tmp_path / "learning_curve.csv"
+    row = {"env_steps": 10, "source": "eval", "observation_rate": 0.5, "entropy": float("nan")}
+    append_curve(path, row)
+    append_curve(path, {**row, "env_steps": 20, "entropy": None})
+    _truncate_curve(path, 10)  # what a resume from step 10 does
+    append_curve(path, {**row, "env_steps": 20})
+    lines = path.read_text().splitlines()
+    column = CURVE_FIELDS.index("entropy")
+    assert [line.split(",")[column] for line in lines[1:]] == ["", ""]
+    assert [line.split(",")[0] for line in lines[1:]] == ["10", "20"]

@@ -267,15 +267,21 @@ class TrainingStopped(Exception):
 
 
 def append_curve(path: Path, row: dict[str, Any]) -> None:
-    """One learning-curve row, appended and flushed (a header first in a new file)."""
+    """One learning-curve row, appended and flushed (a header first in a new file). A missing
+    value (absent, ``None`` or NaN) is the empty field, as pandas writes it when a resume rewrites
+    the file (``learning._truncate_curve``), so a curve reads the same before and after one."""
     import csv
+    import math
+
+    def field(value):
+        return "" if value is None or (isinstance(value, float) and math.isnan(value)) else value
 
     new = not path.exists() or path.stat().st_size == 0
     with open(path, "a", newline="") as f:
         w = csv.DictWriter(f, fieldnames=CURVE_FIELDS, lineterminator="\n")
         if new:
             w.writeheader()
-        w.writerow({k: row.get(k, "") for k in CURVE_FIELDS})
+        w.writerow({k: field(row.get(k)) for k in CURVE_FIELDS})
 
 
 def save_checkpoint(model, directory: Path, env_steps: int, keep: int | None = None) -> Path:
