@@ -6,3 +6,8 @@ from uav_marl.registry import register
 
 register("pilot-fpi", variant_of="mappo-dagger-aco",
          description="pilot: mappo-dagger-aco after one soft policy improvement on a critic fitted on branched worlds")
+# The same critic and step at w 0.45 instead of 0.6: chosen after the held-out look at w 0.6, on the
+# three seeds' validation episodes (the w where the pooled observation change is 0), and tested on
+# fresh seeds (60000 + k) beside it (README "A critic of each UAV's own action").
+register("pilot-fpi-w045", variant_of="mappo-dagger-aco",
+         description="pilot: pilot-fpi with the exploration gain weighted 0.45 instead of 0.6")

@@ -1,6 +1,6 @@
 """The held-out (or any) episodes CSV of this pilot as a table: per method and action mode the two
 rates with the two-stage bootstrap interval (``uav_marl.stats.summarize``: runs, then episodes), and
-each ``pilot-fpi`` run paired with the ``mappo-dagger-aco`` run it started from on the same seeds.
+each ``pilot-fpi*`` run paired with the ``mappo-dagger-aco`` run it started from on the same seeds.
 
     python summary.py heldout/episodes.csv > heldout/summary.txt   (also writes heldout/summary.csv)
 """
@@ -29,16 +29,17 @@ for _, r in s.sort_values("observation_rate_mean", ascending=False).iterrows():
     cells = [f"{r[f'{m}_mean']:.3f} [{r[f'{m}_ci_low']:.3f}, {r[f'{m}_ci_high']:.3f}]" for m in RATES]
     print(f"| {r['method']} | {r['action_mode']} | {r['episodes']} | {r['runs']} | {cells[0]} | {cells[1]} |")
 print()
-print("pilot-fpi minus the mappo-dagger-aco run it started from, same seeds (mean +- standard error):")
-for mode in ("sample", "spread"):
-    mine = df[(df.method == "pilot-fpi") & (df.action_mode == mode)]
-    base = df[(df.method == "mappo-dagger-aco") & (df.action_mode == mode)]
-    pooled = []
-    for run, g in mine.groupby("run"):
-        name = str(run).split("@")[0]  # seed_K (the file), @ the weights' hash
-        b = base[base.run.astype(str).str.split("@").str[0] == name].set_index("seed")[RATES]
-        d = (g.set_index("seed")[RATES] - b).dropna()
-        pooled.append(d)
-        print(f"  {mode} {run}: {paired(d)} ({len(d)} episodes)")
-    if pooled:
-        print(f"  {mode} pooled: {paired(pd.concat(pooled))}")
+for method in sorted(m for m in df.method.unique() if m.startswith("pilot-fpi")):
+    print(f"{method} minus the mappo-dagger-aco run it started from, same seeds (mean +- standard error):")
+    for mode in ("sample", "spread"):
+        mine = df[(df.method == method) & (df.action_mode == mode)]
+        base = df[(df.method == "mappo-dagger-aco") & (df.action_mode == mode)]
+        pooled = []
+        for run, g in mine.groupby("run"):
+            name = str(run).split("@")[0]  # seed_K (the file), @ the weights' hash
+            b = base[base.run.astype(str).str.split("@").str[0] == name].set_index("seed")[RATES]
+            d = (g.set_index("seed")[RATES] - b).dropna()
+            pooled.append(d)
+            print(f"  {mode} {run}: {paired(d)} ({len(d)} episodes)")
+        if pooled:
+            print(f"  {mode} pooled: {paired(pd.concat(pooled))}")
