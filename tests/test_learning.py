@@ -413,6 +413,10 @@ def test_resume_keeps_the_runs_cadence_and_settings_and_says_when_it_starts_over
     assert [p.name for p in (run / "checkpoints").glob("model_*.zip")] == ["model_000000032.zip"]
     assert main(["train", "--algo", "ippo", "--resume", "--keep-checkpoints", "2", "--out", out]) == 0
     assert json.loads((run / "run.json").read_text())["keep_checkpoints"] == 2
+    # a refused resume (a smaller budget) records nothing, the new number included
+    assert main(["train", "--algo", "ippo", "--resume", "--keep-checkpoints", "3", "--timesteps", "16",
+                 "--out", out]) == 2
+    assert json.loads((run / "run.json").read_text())["keep_checkpoints"] == 2
 
 
 @pytest.mark.parametrize("layout", [{}, {"channels_last": True}], ids=["channels_first", "channels_last"])

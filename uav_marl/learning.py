@@ -328,17 +328,20 @@ def _check_same_run(meta_path: Path, spec: RunSpec, params: TrainParams) -> RunS
         if name in meta and meta[name] != getattr(spec, name):
             raise UsageError(f"{meta_path.parent} was started with --{name.replace('_', '-')} {meta[name]}; "
                              f"resume it with the same (or omit the flag), got {getattr(spec, name)}")
-    if spec.keep_checkpoints is None:
-        spec = dataclasses.replace(spec, keep_checkpoints=meta.get("keep_checkpoints"))
-    elif spec.keep_checkpoints != meta.get("keep_checkpoints"):
-        meta["keep_checkpoints"] = spec.keep_checkpoints
-        write_json(meta_path, meta)
     saved_steps = meta.get("timesteps_env")
-    if isinstance(saved_steps, int) and 0 < saved_steps < spec.timesteps:
-        _extend_run(meta_path, meta, spec, params)
-    elif saved_steps != spec.timesteps:
+    extend = isinstance(saved_steps, int) and 0 < saved_steps < spec.timesteps
+    if not extend and saved_steps != spec.timesteps:
         raise UsageError(f"{meta_path.parent} was started for {saved_steps} environment steps; resume it "
                          f"with --timesteps {saved_steps} (or omit --timesteps), or a larger budget to extend it")
+    # checked before anything is written: a refused resume leaves run.json as it was
+    keep_changed = spec.keep_checkpoints is not None and spec.keep_checkpoints != meta.get("keep_checkpoints")
+    if spec.keep_checkpoints is None:
+        spec = dataclasses.replace(spec, keep_checkpoints=meta.get("keep_checkpoints"))
+    meta["keep_checkpoints"] = spec.keep_checkpoints
+    if extend:
+        _extend_run(meta_path, meta, spec, params)  # writes run.json, the new number with it
+    elif keep_changed:
+        write_json(meta_path, meta)
     return spec
 
 

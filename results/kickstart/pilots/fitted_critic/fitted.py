@@ -242,10 +242,10 @@ def fit(a) -> None:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
         return
     if a.merge:  # the improved policy itself, exactly, as one network of twice the width
-        w = a.w_expl
-        weight = (sigma["obs"] * head.weight[:9] + w * sigma["expl"] * head.weight[9:]) / (scale(w) * a.tau)
-        bias = (sigma["obs"] * head.bias[:9] + w * sigma["expl"] * head.bias[9:]) / (scale(w) * a.tau)
-        path = merge(policy, extractor, weight.detach(), bias.detach(), a.policy, out, a.method)
+        with th.no_grad():  # the head's two halves combined as ``predict`` combines its outputs
+            weight = combine(head.weight.view(2, 9, -1).transpose(0, 1), a.w_expl) / a.tau
+            bias = combine(head.bias.view(2, 9).T, a.w_expl) / a.tau
+        path = merge(policy, extractor, weight, bias, a.policy, out, a.method)
         merged = load_policy(path)
         check = Improved(pred, predict, a.tau)
         x, m_ = obs[:20000], masks[:20000]
