@@ -229,6 +229,30 @@ def test_observation_windows():
     assert x <= 1  # moved west into the border, so some cells were outside
 
 
+def test_windows_of_a_map_of_the_whole_copy_and_of_each_uavs_own():
+    from uav_marl.config import ScenarioConfig
+    from uav_marl.world import World
+
+    world = World(ScenarioConfig(width=11, height=9, n_uavs=3, n_targets=2, obs_size=5), 2)
+    world.reset([3, 4])
+    for _ in range(5):
+        world.step(np.zeros((2, 3), dtype=int))  # everyone west, into the border
+    # each UAV's own map: the observation's channel of the UAV-location map
+    np.testing.assert_array_equal(world.windows(world.uav_locations), world.observations()[:, :, 2])
+    # one map per copy (here: cell numbers, so each window cell says where it was read)
+    cells = np.broadcast_to(np.arange(99, dtype=float).reshape(11, 9), (2, 11, 9)) + np.array([0, 1000])[:, None, None]
+    got = world.windows(cells, outside=-1.0)
+    for b in range(2):
+        for i in range(3):
+            x, y = world.uav_positions[b, i]
+            for dx in range(-2, 3):
+                for dy in range(-2, 3):
+                    inside = 0 <= x + dx < 11 and 0 <= y + dy < 9
+                    want = 1000 * b + 9 * (x + dx) + (y + dy) if inside else -1.0
+                    assert got[b, i, dx + 2, dy + 2] == want
+    assert (got == -1.0).any()  # some window cells were off the grid
+
+
 def test_reset_makes_no_detection():
     env = uav_marl.parallel_env()
     obs, _ = env.reset(seed=0)

@@ -322,10 +322,8 @@ class World:
     def observations(self) -> np.ndarray:
         """float32 ``(B, n, C, L_o, L_o)``: windows of ``P``, ``E / max(t, 1)`` and ``L`` (and with
         ``obs_summary`` block means of the whole ``P`` and ``E / t``)."""
-        c, tb = self.config, self.tables
-        cell = self.uav_positions[..., 0] * c.height + self.uav_positions[..., 1]  # (B, n)
-        index = tb.window_index[cell] + self._map_base[..., None, None]
-        inside = tb.window_inside[cell]
+        c = self.config
+        index, inside = self._window_cells()
         obs = np.empty((self.batch, c.n_uavs, observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
         q = self.log_odds.reshape(-1)[index]
         obs[:, :, 0] = np.where(inside, 1.0 / (1.0 + np.exp(q)), 0.0)
@@ -337,6 +335,21 @@ class World:
         if c.obs_clock:
             obs[:, :, -1] = self.clock()
         return obs
+
+    def _window_cells(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each UAV's window as flat indices into its own ``(B, n, W, H)`` maps, and whether each
+        window cell is on the grid: ``(B, n, L_o, L_o)`` each."""
+        c, tb = self.config, self.tables
+        cell = self.uav_positions[..., 0] * c.height + self.uav_positions[..., 1]  # (B, n)
+        return tb.window_index[cell] + self._map_base[..., None, None], tb.window_inside[cell]
+
+    def windows(self, maps: np.ndarray, outside: float = 0.0) -> np.ndarray:
+        """Each UAV's ``L_o x L_o`` window, centred on its cell, of its own map (``maps``: ``(B, n, W,
+        H)``, or ``(B, W, H)`` for one map of the whole copy such as the true targets): ``(B, n, L_o,
+        L_o)``, ``outside`` off the grid. ``observations`` reads its channels this way."""
+        index, inside = self._window_cells()
+        maps = np.broadcast_to(maps[:, None] if maps.ndim == 3 else maps, (self.batch, self.config.n_uavs, *self.shape))
+        return np.where(inside, np.ascontiguousarray(maps).reshape(-1)[index], outside)
 
     def clock(self) -> float:
         """``t / T``: the share of the episode taken (``obs_clock``'s channel)."""
