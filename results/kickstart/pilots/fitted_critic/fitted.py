@@ -29,11 +29,17 @@ random numbers). This script
    policy (cross-entropy on the labelled states and on ``--distill-episodes`` whole episodes
    labelled by the critic; ``--raw``: on the privileged gains themselves, the control). Either
    is evaluated on the validation seeds (``OUT/NAME/summary.json``).
+3. ``features``: replays the labelled episodes and writes more inputs per labelled state
+   (``extra_channels``); ``fit --extra NAME`` fits the critic on the window plus some of them. The
+   labels do not depend on what the critic reads, so inputs can be compared on the same labels.
+   ``--extra summary`` (the ``obs_summary`` channels) can be merged: the policy then observes them
+   (plugin method ``pilot-fpi-summary``); the others are diagnostics (fit only).
 
     python fitted.py label POLICY.json OUT [--episodes 480] [--batch 8] [--futures 2] [--horizon 10]
         [--every 4] [--seed-base 5000000] [--worker 0 --workers 2]
     python fitted.py fit POLICY.json OUT NAME [--w-expl 0.6] [--tau 0.2] [--merge] [--play-ws W ...]
-        [--play-taus TAU ...] [--skip-distill] [--distill-episodes N] [--raw]
+        [--play-taus TAU ...] [--skip-distill] [--distill-episodes N] [--raw] [--extra NAME]
+    python fitted.py features POLICY.json OUT
 """
 from __future__ import annotations
 
@@ -48,6 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from uav_marl.config import get_scenario
+from uav_marl.grid import block_means
 from uav_marl.predictors import load_policy
 from uav_marl.rollout import policy_actions
 from uav_marl.threads import limit_threads
@@ -145,11 +152,87 @@ def label(a) -> None:
     (Path(a.out) / "label_args.json").write_text(json.dumps(vars(a), indent=2))
 
 
-def load_chunks(folder: Path) -> dict:
+# the critic's channels beyond the window, as indices into ``extra_channels``
+EXTRA = {"window": [], "summary": [0, 1], "privileged": [0, 1, 2, 3], "history": [4, 5, 6, 7],
+         "true-window": [2], "true-blocks": [3], "memory": [8, 9]}
+DIAGNOSTIC = ("privileged", "history", "true-window", "true-blocks", "memory")  # channels no policy observes (yet)
+MEMORY = (0.5, 0.8)  # the smoothing factors of the averages of P that ``extra_channels`` reads
+HISTORY = 8  # steps of P maps that ``extra_channels`` reads
+
+
+def extra_channels(world: World, past: list, averages: list) -> np.ndarray:
+    """float16 ``(B, n, 10, L_o, L_o)``: what the critic of ``--extra`` may read beyond the window.
+    0-1: the ``obs_summary`` channels (block means of the UAV's whole ``P`` and ``E / t``: an
+    observation a policy may have). 2-3, for the diagnostic only: the true targets (each UAV's
+    window of the true occupancy and its block means over the grid), which no policy observes.
+    4-7: the UAV's own past ``P`` maps ``past`` (newest last) read through its window now: one, two
+    and three steps ago, and the largest over the last ``HISTORY`` steps. With ``eta`` 0.1 the
+    belief forgets a detection within a step or two, so this is what a UAV could remember of where
+    targets were (a function of its own observations). 8-9: the windows of ``averages``, the UAV's
+    own exponential averages of its ``P`` map, ``A_t = l A_{t-1} + (1 - l) P_t`` for each ``l`` of
+    ``MEMORY``: with ``P_F`` 0.1 a UAV's disc has about three false detections a step, which an
+    average over steps tells from a target that stays."""
+    c = world.config
+    state = world.global_state()
+    window = (lambda maps: world.windows(maps, outside=0.0)[:, :, None])  # noqa: E731
+    now = world.probability()
+    older = [past[-k] if len(past) >= k else np.full_like(now, 0.5) for k in (1, 2, 3)]
+    return np.concatenate([
+        block_means(now, c.obs_size)[:, :, None],
+        block_means(world.search_status / float(max(world.t, 1)), c.obs_size)[:, :, None],
+        window(state[:, 0]),
+        np.broadcast_to(block_means(state[:, 0], c.obs_size)[:, None, None],
+                        (world.batch, c.n_uavs, 1, c.obs_size, c.obs_size)),
+        *[window(m) for m in older],
+        window(np.max(past, axis=0) if past else np.full_like(now, 0.5)),
+        *[window(m) for m in averages],
+    ], axis=2).astype(np.float16)
+
+
+def features(a) -> None:
+    """Replays each labelled chunk's episodes (the policy is deterministic with ``spread`` and the
+    world's streams are the seeds') and writes ``chunks/extra_<first seed>.npz``: ``extra_channels``
+    at the labelled steps, the replayed windows checked against the chunk's."""
+    folder = Path(a.out) / "chunks"
+    pred = load_policy(a.policy)
+    config = get_scenario("train")
+    for path in sorted(folder.glob("chunk_*[0-9].npz")):
+        target = folder / path.name.replace("chunk_", "extra_")
+        if target.exists():
+            continue
+        chunk = dict(np.load(path))
+        seeds = [int(s) for s in chunk["episode_seed"]]
+        world = World(config, len(seeds))
+        world.reset(seeds)
+        steps = sorted(set(chunk["t"].tolist()))
+        rec, windows, past, averages = [], [], [], [world.probability() for _ in MEMORY]
+        for t in range(config.max_steps):
+            obs = world.observations()
+            averages = [lam * m + (1 - lam) * world.probability() for lam, m in zip(MEMORY, averages)]
+            if t in steps:
+                rec.append(extra_channels(world, past, averages))
+                windows.append(obs.astype(np.float16))
+            past = [*past[-(HISTORY - 1):], world.probability()]
+            world.step(policy_actions(pred, world, obs, "spread")[0])
+        if not np.array_equal(np.concatenate(windows), chunk["obs"]):
+            raise SystemExit(f"{path}: the replayed episodes' windows differ from the labelled ones")
+        tmp = target.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, extra=np.concatenate(rec))
+        os.replace(tmp, target)
+        print(f"{target.name}: {len(seeds)} episodes replayed, windows identical", flush=True)
+
+
+def load_chunks(folder: Path, extra: str = "window") -> dict:
     files = sorted((folder / "chunks").glob("chunk_*[0-9].npz"))
     if not files:
         raise SystemExit(f"no labelled chunks in {folder / 'chunks'}: run `fitted.py label` first")
     parts_ = [dict(np.load(f)) for f in files]
+    if EXTRA[extra]:  # the critic's input beyond the window, channels first
+        for f, p in zip(files, parts_):
+            more = f.with_name(f.name.replace("chunk_", "extra_"))
+            if not more.exists():
+                raise SystemExit(f"no {more.name} for --extra {extra}: run `fitted.py features` first")
+            p["obs"] = np.concatenate([p["obs"], np.load(more)["extra"][:, :, EXTRA[extra]]], axis=2)
     return {k: np.concatenate([p[k] for p in parts_]) for k in parts_[0]}
 
 
@@ -158,7 +241,7 @@ def fit(a) -> None:
 
     limit_threads(1)
     th.manual_seed(a.seed)
-    data = load_chunks(Path(a.out))
+    data = load_chunks(Path(a.out), a.extra)
     n_rows, n = data["base"].shape
     obs = data["obs"].reshape(n_rows * n, *data["obs"].shape[2:]).astype(np.float32)
     masks = data["masks"].reshape(n_rows * n, 9)
@@ -181,7 +264,7 @@ def fit(a) -> None:
 
     pred = load_policy(a.policy)
     policy = pred.policy
-    extractor = copy.deepcopy(policy.pi_features_extractor)
+    extractor = widened(copy.deepcopy(policy.pi_features_extractor), obs.shape[1])
     head = th.nn.Linear(extractor.features_dim, 18)
     th.nn.init.zeros_(head.weight), th.nn.init.zeros_(head.bias)  # starts at "no action gains"
     net = th.nn.Sequential()  # for .parameters()
@@ -215,7 +298,7 @@ def fit(a) -> None:
         fitted2 = np.concatenate([predict2(X[i:i + 4096], M[i:i + 4096], Bi[i:i + 4096]).numpy()
                                   for i in range(0, len(X), 4096)])
     advantage = combine(target, a.w_expl) if a.raw else combine(fitted2, a.w_expl)
-    config = get_scenario("train")
+    config = get_scenario("train").replace(obs_summary=a.extra == "summary")  # the windows the critic reads
     val = list(range(10000, 10000 + a.val_episodes))
     played = {}
     if not a.raw:  # the improved policy itself, before any distillation: pi exp(A / tau) played directly
@@ -245,7 +328,7 @@ def fit(a) -> None:
         with th.no_grad():  # the head's two halves combined as ``predict`` combines its outputs
             weight = combine(head.weight.view(2, 9, -1).transpose(0, 1), a.w_expl) / a.tau
             bias = combine(head.bias.view(2, 9).T, a.w_expl) / a.tau
-        path = merge(policy, extractor, weight, bias, a.policy, out, a.method)
+        path = merge(policy, extractor, weight, bias, a.policy, out, a.method, obs.shape[1])
         merged = load_policy(path)
         check = Improved(pred, predict, a.tau)
         x, m_ = obs[:20000], masks[:20000]
@@ -280,6 +363,24 @@ def fit(a) -> None:
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
 
+def widened(extractor, channels: int):
+    """``extractor`` (a copy of the policy's window CNN) reading ``channels`` input channels: the
+    first convolution's weights for the window's own channels kept, zeros for the new ones, so the
+    fit starts from the window critic's features."""
+    import torch as th
+
+    conv = extractor.cnn[0]
+    if conv.in_channels == channels:
+        return extractor
+    wide = th.nn.Conv2d(channels, conv.out_channels, conv.kernel_size, padding=conv.padding)
+    with th.no_grad():
+        wide.weight.zero_()
+        wide.weight[:, :conv.in_channels] = conv.weight
+        wide.bias.copy_(conv.bias)
+    extractor.cnn[0] = wide
+    return extractor
+
+
 def improved_distribution(probs: np.ndarray, masks: np.ndarray, advantage: np.ndarray, tau: float) -> np.ndarray:
     """``q(a) ~ pi(a) exp(A(a) / tau)`` over the available actions; ``tau = 0``: all on the argmax of
     ``A`` (the policy's own action at 0, so it stays where no action gains)."""
@@ -305,7 +406,7 @@ class Improved:
     def action_probabilities(self, observations, masks, state=None, episode_start=None):
         import torch as th
 
-        probs, _ = self.pred.action_probabilities(observations, masks)
+        probs, _ = self.pred.action_probabilities(observations[:, :self.pred.channels], masks)
         base = np.where(masks.astype(bool), probs, -1.0).argmax(axis=1)
         with th.no_grad():
             adv = self.predict(th.as_tensor(observations, dtype=th.float32),
@@ -327,12 +428,14 @@ def export(policy, start: str, out: Path, summary: dict, method: str) -> None:
     export_policy(policy, out / "policy", meta)
 
 
-def merge(policy, critic_extractor, weight, bias, start: str, out: Path, method: str) -> Path:
+def merge(policy, critic_extractor, weight, bias, start: str, out: Path, method: str, channels: int = 3) -> Path:
     """``softmax(logits_pi(o) + weight . phi_c(o) + bias)`` (= ``pi exp(A / tau)``: A's offset at the
     policy's own action is the same for every action of a row, so it cancels) as one policy of the
     same family with twice the channels and width: each layer block-diagonal, the policy's extractor
     in the first half and the critic's in the second, the action layer reading both. So the improved
-    policy ships as an ordinary policy file (``out/policy.json``) and nothing is distilled."""
+    policy ships as an ordinary policy file (``out/policy.json``) and nothing is distilled. A critic
+    of ``channels`` > 3 (``--extra summary``) makes it a policy of the ``obs_summary`` windows whose
+    first half reads only the paper's three channels (zero weights on the others)."""
     import torch as th
     from gymnasium import spaces
 
@@ -344,6 +447,7 @@ def merge(policy, critic_extractor, weight, bias, start: str, out: Path, method:
     meta = json.loads(Path(start).read_text())
     spec = registry.get(meta["algo"])
     meta["params"].update(hidden=2 * meta["params"]["hidden"], channels=2 * meta["params"]["channels"])
+    meta["obs_channels"] = channels
     params = build_dataclass(spec.params_class(), meta["params"], owner="merged params")
     space = actor_observation_space(meta["obs_size"], meta.get("obs_channels", 3))
     big = spec.policy_class()(space, spaces.Discrete(9), lambda _: 0.0,
@@ -356,8 +460,10 @@ def merge(policy, critic_extractor, weight, bias, start: str, out: Path, method:
             parts_ = [h.state_dict()[key] for h in halves]
             if parts_[0].dim() == 1:  # biases: stacked
                 state[name] = th.cat(parts_)
-            elif key == "cnn.0.weight":  # the first convolution reads the same 3 channels
-                state[name] = th.cat(parts_, dim=0)
+            elif key == "cnn.0.weight":  # the first convolution reads the same window (the policy's
+                own = th.zeros((parts_[0].shape[0], *parts_[1].shape[1:]))  # half: its 3 channels only)
+                own[:, :parts_[0].shape[1]] = parts_[0]
+                state[name] = th.cat([own, parts_[1]], dim=0)
             else:  # block-diagonal: each half reads only its own half of the layer below
                 (o0, i0), (o1, i1) = parts_[0].shape[:2], parts_[1].shape[:2]
                 block = th.zeros((o0 + o1, i0 + i1, *parts_[0].shape[2:]))
@@ -438,6 +544,9 @@ def main() -> None:
     lab.add_argument("--seed-base", type=int, default=5_000_000)
     lab.add_argument("--worker", type=int, default=0)
     lab.add_argument("--workers", type=int, default=1)
+    fe = sub.add_parser("features")
+    fe.add_argument("policy")
+    fe.add_argument("out")
     ft = sub.add_parser("fit")
     ft.add_argument("policy")
     ft.add_argument("out")
@@ -452,6 +561,10 @@ def main() -> None:
     ft.add_argument("--merge", action="store_true",
                     help="ship pi exp(A / tau) itself as one network of twice the width instead of distilling it")
     ft.add_argument("--raw", action="store_true", help="improve on the privileged gains themselves (control)")
+    ft.add_argument("--extra", choices=list(EXTRA), default="window",
+                    help="what the critic reads: the policy's window; with the obs_summary channels (the merged "
+                         "policy then observes them); with the true targets too, or with the UAV's past P maps "
+                         "(diagnostics: fit only)")
     ft.add_argument("--critic-epochs", type=int, default=6)
     ft.add_argument("--critic-lr", type=float, default=3e-4)
     ft.add_argument("--epochs", type=int, default=4)
@@ -468,8 +581,13 @@ def main() -> None:
     if a.cmd == "fit" and a.raw and (a.merge or a.distill_episodes):
         ap.error("--raw (the privileged gains themselves) labels only the labelled states: "
                  "not with --merge or --distill-episodes")
+    if a.cmd == "fit" and a.extra != "window" and a.distill_episodes:
+        ap.error("--extra: the student reads only the window, so distil with --extra window or --merge")
+    if a.cmd == "fit" and a.extra in DIAGNOSTIC and (a.play_taus or not a.skip_distill):
+        ap.error(f"--extra {a.extra}: no policy observes that yet (privileged: the true targets), so only with "
+                 "--skip-distill (and no --play-taus)")
     limit_threads(1)
-    label(a) if a.cmd == "label" else fit(a)
+    {"label": label, "features": features, "fit": fit}[a.cmd](a)
 
 
 if __name__ == "__main__":

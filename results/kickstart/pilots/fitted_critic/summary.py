@@ -3,7 +3,13 @@ rates with the two-stage bootstrap interval (``uav_marl.stats.summarize``: runs,
 each ``pilot-fpi*`` run paired with the ``mappo-dagger-aco`` run it started from on the same seeds.
 
     python summary.py heldout/episodes.csv > heldout/summary.txt   (also writes heldout/summary.csv)
+
+Several CSVs (seed sets that do not overlap) are read as one: the methods in every one of them,
+their episodes pooled, the summary CSV written to ``--out DIR``:
+
+    python summary.py --out pooled heldout/episodes.csv fresh/episodes.csv confirm/episodes.csv > pooled/summary.txt
 """
+import argparse
 import sys
 from pathlib import Path
 
@@ -19,9 +25,18 @@ def paired(d) -> str:
     return ", ".join(f"{m[:3]} {d[m].mean():+.4f} +- {d[m].std(ddof=1) / np.sqrt(len(d)):.4f}" for m in RATES)
 
 
-path = Path(sys.argv[1])
-df = pd.read_csv(path)
-write_summary(df, path.with_name("summary.csv"))
+ap = argparse.ArgumentParser()
+ap.add_argument("csv", nargs="+", type=Path)
+ap.add_argument("--out", type=Path, help="where summary.csv goes (default: beside the first CSV)")
+a = ap.parse_args()
+frames = [pd.read_csv(path) for path in a.csv]
+common = set.intersection(*(set(f.method) for f in frames))
+df = pd.concat([f[f.method.isin(common)] for f in frames], ignore_index=True)
+if df.duplicated(["method", "run", "action_mode", "seed"]).any():
+    sys.exit("the CSVs share episodes (method, run, mode and seed): pool seed sets that do not overlap")
+out = a.out or a.csv[0].parent
+out.mkdir(parents=True, exist_ok=True)
+write_summary(df, out / "summary.csv")
 s = summarize(df, RATES)
 print("| method | mode | episodes | runs | observation rate | exploration rate |")
 print("|---|---|---|---|---|---|")

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# pilot-fpi-summary (a critic that also reads the obs_summary channels; w 0.6 and tau 0.2 as
+# pilot-fpi, fixed before it was fitted) on the validation seeds (10000 + k), then every policy of
+# this pilot, their start and the heuristics on confirmation seeds 70000 + k (100 episodes, used by
+# nothing else before), and pilot-fpi-summary on Fig. 7's points (40000 + k). Run from this folder;
+# rerunning resumes.
+set -euo pipefail
+export PYTHONPATH=$PWD UAV_MARL_PLUGINS=fpi
+fpi() { UAV_MARL_MODELS=$PWD/models uav-marl "$@"; }
+modes="--action-modes sample spread"
+fpi evaluate --method pilot-fpi-summary --scenario train --episodes 100 --seed 10000 $modes --out validation/episodes.csv
+python summary.py validation/episodes.csv > validation/summary.txt
+for m in acmommt aco greedy lawnmower mappo-dagger-aco; do
+    uav-marl evaluate --method $m --scenario train --episodes 100 --seed 70000 $modes --out confirm/episodes.csv
+done
+for m in pilot-fpi pilot-fpi-w045 pilot-fpi-summary; do
+    fpi evaluate --method $m --scenario train --episodes 100 --seed 70000 $modes --out confirm/episodes.csv
+done
+python summary.py confirm/episodes.csv > confirm/summary.txt
+fpi benchmark --methods pilot-fpi-summary $modes --seed 40000 --out-dir fig7
+python fig7.py > fig7/points.txt
+# and on the other two sets no choice of it has seen (held-out 30000 + k, 50 episodes; fresh
+# 60000 + k, 100), beside the rows already there, for the pooled reading over the three sets
+fpi evaluate --method pilot-fpi-summary --scenario train --episodes 50 --seed 30000 $modes --out heldout/episodes.csv
+fpi evaluate --method pilot-fpi-summary --scenario train --episodes 100 --seed 60000 $modes --out fresh/episodes.csv
+python summary.py heldout/episodes.csv > heldout/summary.txt
+python summary.py fresh/episodes.csv > fresh/summary.txt
+python summary.py --out pooled heldout/episodes.csv fresh/episodes.csv confirm/episodes.csv > pooled/summary.txt
