@@ -66,8 +66,10 @@ def test_two_workers_finish_the_study_exactly(tmp_path):
 
 def test_killed_worker_is_completed_by_a_rerun(tmp_path):
     url = f"sqlite:///{tmp_path}/s.db"
+    # 8 episodes a trial (about 1 s here): with 2 an idle machine ran all 6 trials (0.3 s each)
+    # between two polls, and the test found no worker left to kill
     args = ["--method", "aco", "--trials", "6", "--storage", url, "--study-name", "k", "--heartbeat", "1",
-            "--scenario", "train", "--uavs", "3", "--episodes", "2"]
+            "--scenario", "train", "--uavs", "3", "--episodes", "8"]
     proc = tune(tmp_path, *args, wait=False)
     # The first line is printed once the study exists; only then open a second connection (two
     # processes creating the schema at once would race). A short lock timeout: a frozen worker may
@@ -76,7 +78,7 @@ def test_killed_worker_is_completed_by_a_rerun(tmp_path):
     poll = optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 0.5}})
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
-        time.sleep(0.3)
+        time.sleep(0.1)
         os.kill(proc.pid, signal.SIGSTOP)  # frozen: the trial states cannot change under us
         try:
             study = optuna.load_study(study_name="k", storage=poll)

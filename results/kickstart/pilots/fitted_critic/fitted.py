@@ -33,7 +33,9 @@ random numbers). This script
    (``extra_channels``); ``fit --extra NAME`` fits the critic on the window plus some of them. The
    labels do not depend on what the critic reads, so inputs can be compared on the same labels.
    ``--extra summary`` (the ``obs_summary`` channels) can be merged: the policy then observes them
-   (plugin method ``pilot-fpi-summary``); the others are diagnostics (fit only).
+   (plugin method ``pilot-fpi-summary``); the others are diagnostics (fit only). ``fit --gates``
+   reports, on the held-out rows, the pick's labelled gains when the UAVs a gate marks as
+   tracking keep their action (``gated_picks``).
 
     python fitted.py label POLICY.json OUT [--episodes 480] [--batch 8] [--futures 2] [--horizon 10]
         [--every 4] [--seed-base 5000000] [--worker 0 --workers 2]
@@ -294,6 +296,7 @@ def fit(a) -> None:
         history.append(heldout_fit(predict2, X, M, Bi, held, masks, target, sigma, sorted({a.w_expl, *a.play_ws})))
         print("critic epoch", epoch, json.dumps(history[-1]), flush=True)
     critic_s = time.perf_counter() - started
+    gates = gated_picks(predict2, X, M, Bi, held, masks, target, sigma, a.w_expl, Path(a.out)) if a.gates else {}
     with th.no_grad():
         fitted2 = np.concatenate([predict2(X[i:i + 4096], M[i:i + 4096], Bi[i:i + 4096]).numpy()
                                   for i in range(0, len(X), 4096)])
@@ -314,7 +317,7 @@ def fit(a) -> None:
     predict = lambda x, m, b: combine(predict2(x, m, b), a.w_expl)  # noqa: E731  (the distillation's critic)
     summary = {"args": vars(a), "played_before_distillation": played,
                "rows": int(len(X)), "episodes": int(len(episodes)), "gain_sigma": sigma,
-               "critic_seconds": critic_s, "critic_history": history,
+               "critic_seconds": critic_s, "critic_history": history, "gates": gates,
                "improvement": {"mean_kl_target_to_old": kl, "share_target_argmax_changed": changed},
                "labelled_episodes_played": {"observation_rate": float(data["episode_obs"].mean()),
                                             "exploration_rate": float(data["episode_expl"].mean())}}
@@ -530,6 +533,52 @@ def heldout_fit(predict2, X, M, Bi, held, masks, target, sigma, ws) -> dict:
     return out
 
 
+def gated_picks(predict2, X, M, Bi, held, masks, target, sigma, w: float, folder: Path) -> dict:
+    """On the held-out rows: the labelled gains (x 10^3) of the fitted ``A_obs + w A_expl``'s pick
+    when the UAVs a gate marks as tracking keep the policy's own action. The gates read the UAV's
+    sensing disc: the largest ``P``, the largest average of ``P`` (factor 0.8), the largest
+    ``min(P_t, P_t-1)`` (two detections in a row), each above its 50th, 70th and 85th percentile;
+    and, as the oracle, a true target in the disc. Whether any gate a UAV could compute keeps the
+    observation the step gives up."""
+    import torch as th
+
+    idx = np.flatnonzero(held)
+    with th.no_grad():
+        f = np.concatenate([predict2(X[i], M[i], Bi[i]).numpy() for i in np.array_split(idx, max(1, len(idx) // 4096))])
+    files = sorted((folder / "chunks").glob("extra_*[0-9].npz"))
+    extra = np.concatenate([np.load(x)["extra"] for x in files])
+    extra = extra.reshape(-1, *extra.shape[2:])[idx].astype(np.float32)
+    window = X[idx, 0].numpy()
+    size = window.shape[-1]
+    d = np.arange(size) - size // 2
+    disc = (d[:, None] ** 2 + d[None, :] ** 2) <= 9  # the training scenario's R_s = 3
+
+    def largest(v):
+        return np.where(disc, v, 0.0).reshape(len(idx), -1).max(axis=1)
+
+    features = {"P": largest(window), "average of P (0.8)": largest(extra[:, 9]),
+                "min(P_t, P_t-1)": largest(np.minimum(window, extra[:, 4]))}
+    y, base, rows = target[idx], Bi.numpy()[idx], np.arange(len(idx))
+    avail, own = masks[idx], np.zeros_like(masks[idx])
+    own[rows, base] = True
+    pick = np.where(avail, np.where(own, 0.0, sigma["obs"] * f[:, 0] + w * sigma["expl"] * f[:, 1]), -np.inf).argmax(1)
+
+    def gains(gate):
+        a_ = np.where(gate, base, pick)
+        return {"gated": round(float(gate.mean()), 3), "changed": round(float((a_ != base).mean()), 3),
+                "obs_e3": round(float(y[rows, 0, a_].mean() * sigma["obs"] * 1e3), 4),
+                "expl_e3": round(float(y[rows, 1, a_].mean() * sigma["expl"] * 1e3), 4)}
+
+    out = {"none": gains(np.zeros(len(idx), dtype=bool))}
+    for name, v in features.items():
+        for q in (0.5, 0.7, 0.85):
+            out[f"largest {name} in the disc >= its {int(q * 100)}th percentile"] = gains(v >= np.quantile(v, q))
+    out["oracle: a true target in the disc"] = gains(largest(extra[:, 2]) > 0.5)
+    for name, g in out.items():
+        print(f"gate {name}: {json.dumps(g)}", flush=True)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -561,6 +610,8 @@ def main() -> None:
     ft.add_argument("--merge", action="store_true",
                     help="ship pi exp(A / tau) itself as one network of twice the width instead of distilling it")
     ft.add_argument("--raw", action="store_true", help="improve on the privileged gains themselves (control)")
+    ft.add_argument("--gates", action="store_true",
+                    help="also report the held-out pick gains with tracking UAVs kept at their action (needs features)")
     ft.add_argument("--extra", choices=list(EXTRA), default="window",
                     help="what the critic reads: the policy's window; with the obs_summary channels (the merged "
                          "policy then observes them); with the true targets too, or with the UAV's past P maps "
