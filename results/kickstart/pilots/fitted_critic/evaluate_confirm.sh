@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # pilot-fpi-summary (a critic that also reads the obs_summary channels; w 0.6 and tau 0.2 as
-# pilot-fpi, fixed before it was fitted) on the validation seeds (10000 + k), then every policy of
+# pilot-fpi, kept after w 0.45 was also played on seed 0's validation episodes, before seeds 1 and
+# 2 were fitted) on the validation seeds (10000 + k), then every policy of
 # this pilot, their start and the heuristics on confirmation seeds 70000 + k (100 episodes, used by
 # nothing else before), and pilot-fpi-summary on Fig. 7's points (40000 + k). Run from this folder;
 # rerunning resumes.

@@ -40,7 +40,7 @@ random numbers). This script
     python fitted.py label POLICY.json OUT [--episodes 480] [--batch 8] [--futures 2] [--horizon 10]
         [--every 4] [--seed-base 5000000] [--worker 0 --workers 2]
     python fitted.py fit POLICY.json OUT NAME [--w-expl 0.6] [--tau 0.2] [--merge] [--play-ws W ...]
-        [--play-taus TAU ...] [--skip-distill] [--distill-episodes N] [--raw] [--extra NAME]
+        [--play-taus TAU ...] [--skip-distill] [--distill-episodes N] [--raw] [--extra NAME] [--gates]
     python fitted.py features POLICY.json OUT
 """
 from __future__ import annotations

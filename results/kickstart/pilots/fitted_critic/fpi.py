@@ -13,6 +13,7 @@ register("pilot-fpi-w045", variant_of="mappo-dagger-aco",
          description="pilot: pilot-fpi with the exploration gain weighted 0.45 instead of 0.6")
 # The same step with a critic that also reads the obs_summary channels (block means of the UAV's
 # whole P and E / t maps): the merged policy observes them, its first half reading only the window
-# (README "A critic that reads more than the window"). w 0.6, tau 0.2 as pilot-fpi.
+# (README "What the critic needs to see, and a critic that reads the whole map"). w 0.6, tau 0.2 as
+# pilot-fpi.
 register("pilot-fpi-summary", variant_of="mappo-dagger-aco", overrides={"obs_summary": True},
          description="pilot: pilot-fpi with a critic that also reads the obs_summary channels")
