@@ -1,6 +1,7 @@
 """The held-out (or any) episodes CSV of this pilot as a table: per method and action mode the two
 rates with the two-stage bootstrap interval (``uav_marl.stats.summarize``: runs, then episodes), and
-each ``pilot-fpi*`` run paired with the ``mappo-dagger-aco`` run it started from on the same seeds.
+each ``pilot-fpi*`` run paired with the ``mappo-dagger-aco`` run it started from on the same seeds,
+and each learned method paired with A-CMOMMT and ACO by episode seed.
 
     python summary.py heldout/episodes.csv > heldout/summary.txt   (also writes heldout/summary.csv)
 
@@ -19,6 +20,7 @@ import pandas as pd
 from uav_marl.stats import summarize, write_summary
 
 RATES = ["observation_rate", "exploration_rate"]
+HEURISTICS = ("acmommt", "aco", "greedy", "lawnmower", "random")
 
 
 def paired(d) -> str:
@@ -58,3 +60,15 @@ for method in sorted(m for m in df.method.unique() if m.startswith("pilot-fpi"))
             print(f"  {mode} {run}: {paired(d)} ({len(d)} episodes)")
         if pooled:
             print(f"  {mode} pooled: {paired(pd.concat(pooled))}")
+heuristics = [h for h in ("acmommt", "aco") if h in set(df.method)]
+if heuristics:
+    print()
+    print("each learned method minus each heuristic, paired by episode seed (the training seeds' runs averaged "
+          "per episode; mean +- standard error):")
+    for (method, mode), g in df[~df.method.isin(HEURISTICS)].groupby(["method", "action_mode"]):
+        mine = g.groupby("seed")[RATES].mean()
+        cells = []
+        for h in heuristics:
+            d = (mine - df[df.method == h].set_index("seed")[RATES]).dropna()
+            cells.append(f"minus {h}: {paired(d)} ({len(d)})")
+        print(f"  {method} {mode}: " + "; ".join(cells))
