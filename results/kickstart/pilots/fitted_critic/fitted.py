@@ -156,8 +156,18 @@ def label(a) -> None:
 
 # the critic's channels beyond the window, as indices into ``extra_channels``
 EXTRA = {"window": [], "summary": [0, 1], "privileged": [0, 1, 2, 3], "history": [4, 5, 6, 7],
-         "true-window": [2], "true-blocks": [3], "memory": [8, 9]}
-DIAGNOSTIC = ("privileged", "history", "true-window", "true-blocks", "memory")  # channels no policy observes (yet)
+         "true-window": [2], "true-blocks": [3], "memory": [8, 9], "true-disc": [2], "true-outside": [2],
+         "evidence": [4, 5]}
+DIAGNOSTIC = ("privileged", "history", "true-window", "true-blocks", "memory", "true-disc", "true-outside",
+              "evidence")
+# the true targets' window channel kept only inside (outside) the UAV's sensing disc (R_s = 3)
+DISC_ONLY = {"true-disc": True, "true-outside": False}
+
+
+def sensing_disc(size: int, radius: float = 3.0) -> np.ndarray:
+    """``(size, size)``: the window cells within ``radius`` of its centre (the training scenario's disc)."""
+    d = np.arange(size) - size // 2
+    return (d[:, None] ** 2 + d[None, :] ** 2) <= radius ** 2
 MEMORY = (0.5, 0.8)  # the smoothing factors of the averages of P that ``extra_channels`` reads
 HISTORY = 8  # steps of P maps that ``extra_channels`` reads
 
@@ -234,7 +244,15 @@ def load_chunks(folder: Path, extra: str = "window") -> dict:
             more = f.with_name(f.name.replace("chunk_", "extra_"))
             if not more.exists():
                 raise SystemExit(f"no {more.name} for --extra {extra}: run `fitted.py features` first")
-            p["obs"] = np.concatenate([p["obs"], np.load(more)["extra"][:, :, EXTRA[extra]]], axis=2)
+            channels = np.load(more)["extra"][:, :, EXTRA[extra]]
+            if extra == "evidence":  # detections that persist: min(P_t, P_t-1), min(P_t, P_t-1, P_t-2)
+                now = p["obs"][:, :, :1]
+                channels = np.concatenate([np.minimum(now, channels[:, :, :1]),
+                                           np.minimum(now, channels.min(axis=2, keepdims=True))], axis=2)
+            if extra in DISC_ONLY:  # the true targets inside, or only outside, the sensing disc
+                disc = sensing_disc(channels.shape[-1])
+                channels = channels * (disc if DISC_ONLY[extra] else ~disc)
+            p["obs"] = np.concatenate([p["obs"], channels], axis=2)
     return {k: np.concatenate([p[k] for p in parts_]) for k in parts_[0]}
 
 
@@ -549,9 +567,7 @@ def gated_picks(predict2, X, M, Bi, held, masks, target, sigma, w: float, folder
     extra = np.concatenate([np.load(x)["extra"] for x in files])
     extra = extra.reshape(-1, *extra.shape[2:])[idx].astype(np.float32)
     window = X[idx, 0].numpy()
-    size = window.shape[-1]
-    d = np.arange(size) - size // 2
-    disc = (d[:, None] ** 2 + d[None, :] ** 2) <= 9  # the training scenario's R_s = 3
+    disc = sensing_disc(window.shape[-1])
 
     def largest(v):
         return np.where(disc, v, 0.0).reshape(len(idx), -1).max(axis=1)
