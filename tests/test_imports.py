@@ -23,7 +23,7 @@ LAYERS = {
     "baselines.lawnmower": 9.5, "baselines.greedy": 9.5, "baselines": 10,
     "uav_marl.harness": 10.6, "uav_marl.store": 10.7, "uav_marl.stats": 10.8, "uav_marl.plots": 10.8,
     "uav_marl.runner": 10.9, "uav_marl.evaluation": 11,
-    "uav_marl.imitation": 10.5,
+    "uav_marl.imitation": 10.5, "uav_marl.improve": 10.5,
     "uav_marl.runs": 11.5, "uav_marl.callbacks": 11.8,
     "uav_marl.learning": 12,
     "tuning": 13, "tuning.samplers": 13, "tuning.storage": 13, "tuning.pruning": 13.2, "tuning.study": 13.5,

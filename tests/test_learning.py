@@ -180,7 +180,11 @@ def test_the_mask_is_read_from_the_observation_each_distribution_is_made_from(al
 
 @pytest.mark.parametrize("algo", ALGORITHMS)
 def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
-    spec = RunSpec(algo, "train", seed=1, timesteps=40, out=str(tmp_path), params=dict(TINY),
+    # a method with the fitted-critic step ships the improved policy; the run's own one (compared with
+    # its SB3 zip here) is kept in improve/ (tests/test_improve.py checks the step)
+    improves = bool(registry.get(algo).defaults.get("improve_episodes"))
+    params = {**TINY, "improve_episodes": 2} if improves else dict(TINY)
+    spec = RunSpec(algo, "train", seed=1, timesteps=40, out=str(tmp_path), params=params,
                    eval_every=20, eval_episodes=1, final_eval_episodes=1, checkpoint_every=20,
                    overrides=dict(max_steps=10))
     final = train(spec, progress=False)
@@ -198,10 +202,11 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
     assert set(final) == {"argmax", "sample", "spread"}
     assert all(0 <= m["observation_rate"] <= 1 for m in final.values())
     # The shipped format (weights + JSON, no pickles) loads and acts like the SB3 zip.
-    shipped = load_policy(run / "policy.json", expect_method=algo)
+    own = run / "improve" / "start.json" if improves else run / "policy.json"
+    shipped = load_policy(own, expect_method=algo)
     trusted = load_sb3_policy(run / "model.zip", algo)
     assert shipped.recurrent == registry.get(algo).recurrent
-    assert json.loads((run / "policy.json").read_text())["parameters"] < sum(
+    assert json.loads(own.read_text())["parameters"] < sum(
         p.numel() for p in trusted.policy.parameters())  # the critic is not shipped
     from uav_marl.rollout import run_episodes
 

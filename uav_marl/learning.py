@@ -140,6 +140,9 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         except ImportError:
             raise UsageError("--tensorboard needs the tensorboard package: pip install -e '.[tensorboard]'") from None
     params = check_train_params(spec.algo, spec.params)
+    if params.improve_episodes and registry.get(spec.algo).recurrent:
+        raise UsageError(f"{spec.algo}: improve_episodes > 0 (the fitted-critic step) needs a feed-forward policy; "
+                         f"{spec.algo} is recurrent")
     if spec.timesteps == 0 and params.teacher is None:
         raise UsageError(f"{spec.algo}: 0 environment steps means imitation only, which needs a teacher "
                          "(--teacher HEURISTIC)")
@@ -237,7 +240,15 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
     tmp = run_dir / ".model.tmp.zip"
     model.save(tmp)
     tmp.replace(final_path)
+    policy_json = run_dir / "policy.json"
     export_run_policy(model, spec, config, params, final)
+    if params.improve_episodes:  # the run's policy.json becomes the improved policy (its start: improve/)
+        from uav_marl.improve import improve_run
+
+        final = improve_run(policy_json, config, params, spec.seed, run_dir / "improve", progress=progress,
+                            evaluate=lambda pred: final_evaluation(None, spec.algo, config, spec.final_eval_episodes,
+                                                                   spec.eval_modes, predictor=pred))
+        write_json(policy_json, {**json.loads(policy_json.read_text()), "final_eval": final})
     write_json(run_dir / "final_eval.json", final)
     venv.close()
     return final
@@ -393,10 +404,11 @@ def ship_run(run_dir: Path, algo: str, seed: int, target_dir: Path | None = None
 
 
 def final_evaluation(model, algo: str, config: ScenarioConfig, episodes: int,
-                     modes: Sequence[str] = ACTION_MODES) -> dict[str, dict[str, float]]:
-    """``{action_mode: metrics}`` over ``episodes`` fixed seeds (``FINAL_SEED_BASE + k``)."""
+                     modes: Sequence[str] = ACTION_MODES, predictor=None) -> dict[str, dict[str, float]]:
+    """``{action_mode: metrics}`` over ``episodes`` fixed seeds (``FINAL_SEED_BASE + k``), of
+    ``model``'s policy or of ``predictor`` (a loaded policy file) where given."""
     seeds = [FINAL_SEED_BASE + k for k in range(episodes)]
-    predictor = policy_predictor(model, algo, config.obs_size)
+    predictor = predictor or policy_predictor(model, algo, config.obs_size)
     return {mode: evaluate_policy(predictor, algo, config, seeds, mode) for mode in modes}
 
 

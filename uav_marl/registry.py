@@ -348,6 +348,13 @@ register("mappo-dagger-kick-aco-clock", variant_of="mappo-dagger-aco", defaults=
          timesteps=300_000, cost=3.0, sampler="tuning.samplers:sample_kick_params",
          description="mappo-dagger-kick-aco on the finite-horizon task: the clock observed, the exploration "
                      "rate as reward (beyond the paper)")
+# mappo-dagger-aco, then one step of policy iteration on a critic of each UAV's own action fitted on
+# branched worlds (``uav_marl.improve``): 400 labelled episodes, the exploration gain weighted 0.6,
+# tau 0.2 (the pilot ``pilot-fpi``'s settings, fixed on seed 0's validation episodes; results/kickstart).
+register("mappo-fpi-aco", variant_of="mappo-dagger-aco", defaults={**DAGGER, "improve_episodes": 400},
+         cost=5.0,
+         description="mappo-dagger-aco, then one soft policy-iteration step on a critic fitted on branched "
+                     "worlds, merged exactly into a policy of twice the width (beyond the paper)")
 
 
 class PluginError(ImportError):

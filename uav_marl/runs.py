@@ -76,6 +76,17 @@ class TrainParams:
             states (DAgger, Ross et al. 2011); PPO moves it too after that step. At or past the
             run's last rollout: DAgger only. 0: no such phase. In the phase only the learning rate
             sets the step: Adam ignores the distillation weight's scale when it is the actor's only loss.
+        improve_episodes: after the rest of the run, one step of policy iteration on a critic fitted
+            on branched worlds (``uav_marl.improve``) labelled on this many episodes; the run's
+            ``policy.json`` is then the improved policy (twice the width; the start is kept in
+            ``improve/start.json``). 0: no such step. Feed-forward policies of the ``paper`` layout.
+        improve_w: the exploration gain's weight in the step's advantage ``A_obs + w A_expl``.
+        improve_tau: the step's temperature, ``pi exp(A / tau)``, in units of ``A``'s labels'
+            standard deviation.
+        improve_horizon: steps every branch follows the policy for (its labels' horizon).
+        improve_futures: fresh random futures per labelled state, shared by its branches.
+        improve_every: every how many steps of an episode a state is labelled.
+        improve_epochs: passes of the critic's fit over the labelled states.
     """
 
     learning_rate: float = 5e-4
@@ -107,6 +118,13 @@ class TrainParams:
     distill_epochs: int = 1
     distill_floor: float = 0.0
     dagger_until: int = 0
+    improve_episodes: int = 0
+    improve_w: float = 0.6
+    improve_tau: float = 0.2
+    improve_horizon: int = 10
+    improve_futures: int = 2
+    improve_every: int = 4
+    improve_epochs: int = 8
 
     def __post_init__(self):
         positive = ("learning_rate", "n_envs", "n_steps", "batch_size", "n_epochs", "features_dim",
@@ -151,6 +169,15 @@ class TrainParams:
             if self.dagger_until > self.distill_until and self.distill_floor == 0:
                 raise ValueError(f"train parameter dagger_until = {self.dagger_until!r} is past distill_until = "
                                  f"{self.distill_until!r} with distill_floor 0: nothing would move the actor there")
+        for name in ("improve_episodes", "improve_w"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"train parameter {name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("improve_tau", "improve_horizon", "improve_futures", "improve_every", "improve_epochs"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"train parameter {name} must be > 0, got {getattr(self, name)!r}")
+        if self.improve_episodes and self.layout != "paper":
+            raise ValueError("train parameter improve_episodes > 0 needs layout 'paper' (the improved policy is "
+                             f"merged layer by layer), got layout {self.layout!r}")
 
     @property
     def distills(self) -> bool:

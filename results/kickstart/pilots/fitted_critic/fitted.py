@@ -55,8 +55,10 @@ from pathlib import Path
 
 import numpy as np
 
+from uav_marl import improve
 from uav_marl.config import get_scenario
 from uav_marl.grid import block_means
+from uav_marl.improve import Improved, LabelledRows, fit_critic, improved_distribution
 from uav_marl.predictors import load_policy
 from uav_marl.rollout import policy_actions
 from uav_marl.threads import limit_threads
@@ -67,90 +69,14 @@ sys.path.insert(0, str(HERE.parent / "rollout_improvement"))
 from rollout_pi import evaluate, fit_distribution  # noqa: E402  (the sibling pilot's)
 
 
-def parts(w: World) -> tuple[np.ndarray, np.ndarray]:
-    """The observation rate (7) and the exploration rate (9) accrued so far, per copy: each target's
-    observed steps over ``V T``, each cell's last covered step over ``T L^2`` (exact partial sums)."""
-    c = w.config
-    T = c.max_steps
-    return (w.target_observed_steps.sum(axis=1) / (c.n_targets * T),
-            w.coverage.reshape(w.batch, -1).sum(axis=1) / (T * c.n_cells))
-
-
-def branch_gains(pred, world: World, base: np.ndarray, horizon: int, futures: int, keys) -> tuple:
-    """Per copy ``b`` of ``world``, UAV and action: the gain in observation and in exploration over
-    the policy's own action ``base[b]`` (``(B, n, 9)`` each, ``nan`` where unavailable), with the
-    true state now and ``futures`` fresh futures drawn from ``keys[b]`` (not the episode's own)."""
-    B, n = base.shape
-    bb, uu, aa = np.nonzero(world.masks.astype(bool))
-    K = len(bb)
-    first = base[bb].copy()
-    first[np.arange(K), uu] = aa
-    w = World(world.config, K * futures)
-    w.load_copies(world, np.tile(bb, futures))
-    for m in range(futures):
-        gens = [(np.random.default_rng([*keys[b], m, 0]), np.random.default_rng([*keys[b], m, 1])) for b in range(B)]
-        for j in range(K):
-            w.target_rngs[m * K + j] = copy.deepcopy(gens[bb[j]][0])
-            w.sensor_rngs[m * K + j] = copy.deepcopy(gens[bb[j]][1])
-    o0, e0 = parts(w)
-    w.step(np.tile(first, (futures, 1)), check=False)
-    for _ in range(min(horizon, world.config.max_steps - world.t) - 1):
-        w.step(policy_actions(pred, w, w.observations(), "spread")[0], check=False)
-    o1, e1 = parts(w)
-    out = []
-    for d in (o1 - o0, e1 - e0):
-        per = np.full((futures, B, n, 9), np.nan)
-        per[:, bb, uu, aa] = d.reshape(futures, K)
-        own = np.take_along_axis(per, np.broadcast_to(base[None, :, :, None], (futures, B, n, 1)), axis=3)
-        out.append((per - own).mean(axis=0))
-    return tuple(out)
-
-
-def label_chunk(pred, config, seeds, horizon: int, every: int, futures: int) -> dict:
-    world = World(config, len(seeds))
-    world.reset(list(seeds))
-    rec = {k: [] for k in ("obs", "masks", "probs", "base", "gain_obs", "gain_expl", "seed", "t")}
-    for t in range(config.max_steps):
-        obs = world.observations()
-        actions, probs, _ = policy_actions(pred, world, obs, "spread")
-        if t % every == 0:
-            g_obs, g_expl = branch_gains(pred, world, actions, horizon, futures, [(int(s), t) for s in seeds])
-            rec["obs"].append(obs.astype(np.float16))
-            rec["masks"].append(world.masks.astype(bool))
-            rec["probs"].append(probs.astype(np.float32))
-            rec["base"].append(actions.astype(np.int8))
-            rec["gain_obs"].append(g_obs.astype(np.float32))
-            rec["gain_expl"].append(g_expl.astype(np.float32))
-            rec["seed"].append(np.asarray(seeds, dtype=np.int64))
-            rec["t"].append(np.full(len(seeds), t, dtype=np.int64))
-        world.step(actions)
-    out = {k: np.concatenate(v) for k, v in rec.items()}
-    m = [world.metrics(b) for b in range(len(seeds))]
-    out["episode_seed"] = np.asarray(seeds, dtype=np.int64)
-    out["episode_obs"] = np.asarray([x["observation_rate"] for x in m])
-    out["episode_expl"] = np.asarray([x["exploration_rate"] for x in m])
-    return out
-
-
 def label(a) -> None:
-    out = Path(a.out) / "chunks"
-    out.mkdir(parents=True, exist_ok=True)
+    """``uav_marl.improve.label`` of the policy on ``--episodes`` seeds from ``--seed-base``, one JSON
+    line per chunk written."""
     config = get_scenario("train")
-    pred = load_policy(a.policy)
     seeds = [a.seed_base + k for k in range(a.episodes)]
-    chunks = [seeds[i:i + a.batch] for i in range(0, len(seeds), a.batch)]
-    for i, chunk in enumerate(chunks):
-        path = out / f"chunk_{chunk[0]}.npz"
-        if i % a.workers != a.worker or path.exists():
-            continue
-        started = time.perf_counter()
-        data = label_chunk(pred, config, chunk, a.horizon, a.every, a.futures)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, **data)
-        os.replace(tmp, path)
-        print(json.dumps({"chunk": chunk[0], "episodes": len(chunk), "seconds": round(time.perf_counter() - started, 1),
-                          "observation_rate": round(float(data["episode_obs"].mean()), 4),
-                          "exploration_rate": round(float(data["episode_expl"].mean()), 4)}), flush=True)
+    improve.label(load_policy(a.policy), config, Path(a.out) / "chunks", seeds, batch=a.batch, horizon=a.horizon,
+                  every=a.every, futures=a.futures, worker=a.worker, workers=a.workers,
+                  log=lambda row: print(json.dumps(row), flush=True))
     (Path(a.out) / "label_args.json").write_text(json.dumps(vars(a), indent=2))
 
 
@@ -260,60 +186,21 @@ def fit(a) -> None:
     import torch as th
 
     limit_threads(1)
-    th.manual_seed(a.seed)
+    th.manual_seed(a.seed)  # before the policy loads (its layers' initialisation draws), as the pilot always did
     data = load_chunks(Path(a.out), a.extra)
-    n_rows, n = data["base"].shape
-    obs = data["obs"].reshape(n_rows * n, *data["obs"].shape[2:]).astype(np.float32)
-    masks = data["masks"].reshape(n_rows * n, 9)
-    probs = data["probs"].reshape(n_rows * n, 9)
-    raw = {k: data[f"gain_{k}"].reshape(n_rows * n, 9) for k in ("obs", "expl")}
-    sigma = {k: float(np.nanstd(v[masks])) for k, v in raw.items()}
-    seed_of_row = np.repeat(data["seed"], n)
-    episodes = np.unique(seed_of_row)
-    rng = np.random.default_rng(a.seed)
-    held = np.isin(seed_of_row, rng.choice(episodes, max(1, len(episodes) // 10), replace=False))
-    target = np.stack([np.nan_to_num(raw[k] / sigma[k], nan=0.0) for k in ("obs", "expl")], axis=1)  # (N, 2, 9)
-
-    def scale(w: float) -> float:
-        """The standard deviation of the labels ``observation + w x exploration``: the unit of ``tau``."""
-        return float(np.nanstd((raw["obs"] + w * raw["expl"])[masks]))
-
-    def combine(two, w: float):
-        """``(A_obs + w A_expl) / scale(w)`` from the two standardised heads (arrays or tensors)."""
-        return (sigma["obs"] * two[:, 0] + w * sigma["expl"] * two[:, 1]) / scale(w)
-
+    rows = LabelledRows.from_chunks(data, a.seed)
+    obs, masks, probs, target, sigma, held = rows.obs, rows.masks, rows.probs, rows.target, rows.sigma, rows.held
+    combine = rows.combine
+    episodes = np.unique(data["seed"])
     pred = load_policy(a.policy)
     policy = pred.policy
-    extractor = widened(copy.deepcopy(policy.pi_features_extractor), obs.shape[1])
-    head = th.nn.Linear(extractor.features_dim, 18)
-    th.nn.init.zeros_(head.weight), th.nn.init.zeros_(head.bias)  # starts at "no action gains"
-    net = th.nn.Sequential()  # for .parameters()
-    net.add_module("extractor", extractor), net.add_module("head", head)
-
-    def predict2(x, m, b):
-        """The fitted gains in observation and exploration (standardised) of each action over the
-        policy's own action ``b`` (0 there): ``(rows, 2, 9)``."""
-        f = head(extractor({"obs": x, "action_mask": m})).view(-1, 2, 9)
-        return f - f.gather(2, b[:, None, None].expand(-1, 2, 1))
-
-    X = th.as_tensor(obs)
-    M = th.as_tensor(masks, dtype=th.float32)
-    Y = th.as_tensor(target, dtype=th.float32)
-    Bi = th.as_tensor(data["base"].reshape(-1).astype(np.int64))
-    train_idx = th.as_tensor(np.flatnonzero(~held))
-    optimizer = th.optim.Adam(net.parameters(), lr=a.critic_lr)
     started = time.perf_counter()
-    history = []
-    for epoch in range(a.critic_epochs):
-        for idx in train_idx[th.randperm(len(train_idx))].split(512):
-            err = (predict2(X[idx], M[idx], Bi[idx]) - Y[idx]) * M[idx][:, None, :]
-            loss = (err ** 2).sum() / (2 * M[idx].sum())
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-        history.append(heldout_fit(predict2, X, M, Bi, held, masks, target, sigma, sorted({a.w_expl, *a.play_ws})))
-        print("critic epoch", epoch, json.dumps(history[-1]), flush=True)
+    critic_, history = fit_critic(policy, rows, a.critic_epochs, a.critic_lr, seed=None,
+                                  report_ws=sorted({a.w_expl, *a.play_ws}),
+                                  log=lambda epoch, h: print("critic epoch", epoch, json.dumps(h), flush=True))
     critic_s = time.perf_counter() - started
+    predict2 = critic_.predict2
+    X, M, Bi = th.as_tensor(obs), th.as_tensor(masks, dtype=th.float32), th.as_tensor(rows.base)
     gates = gated_picks(predict2, X, M, Bi, held, masks, target, sigma, a.w_expl, Path(a.out)) if a.gates else {}
     with th.no_grad():
         fitted2 = np.concatenate([predict2(X[i:i + 4096], M[i:i + 4096], Bi[i:i + 4096]).numpy()
@@ -346,11 +233,9 @@ def fit(a) -> None:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
         return
     if a.merge:  # the improved policy itself, exactly, as one network of twice the width
-        with th.no_grad():  # the head's two halves combined as ``predict`` combines its outputs
-            weight = combine(head.weight.view(2, 9, -1).transpose(0, 1), a.w_expl) / a.tau
-            bias = combine(head.bias.view(2, 9).T, a.w_expl) / a.tau
-        path = merge(policy, extractor, weight, bias, a.policy, out, a.method, obs.shape[1])
-        merged = load_policy(path)
+        meta = {**json.loads(Path(a.policy).read_text()), "run": f"fitted_critic/{out.parent.name}/{out.name}",
+                "start": str(a.policy), "final_eval": {}}
+        merged = load_policy(improve.merge(policy, critic_, a.w_expl, a.tau, meta, out / "policy", a.method))
         check = Improved(pred, predict, a.tau)
         x, m_ = obs[:20000], masks[:20000]
         diff = np.abs(merged.action_probabilities(x, m_)[0] - check.action_probabilities(x, m_)[0]).max()
@@ -384,57 +269,6 @@ def fit(a) -> None:
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
 
-def widened(extractor, channels: int):
-    """``extractor`` (a copy of the policy's window CNN) reading ``channels`` input channels: the
-    first convolution's weights for the window's own channels kept, zeros for the new ones, so the
-    fit starts from the window critic's features."""
-    import torch as th
-
-    conv = extractor.cnn[0]
-    if conv.in_channels == channels:
-        return extractor
-    wide = th.nn.Conv2d(channels, conv.out_channels, conv.kernel_size, padding=conv.padding)
-    with th.no_grad():
-        wide.weight.zero_()
-        wide.weight[:, :conv.in_channels] = conv.weight
-        wide.bias.copy_(conv.bias)
-    extractor.cnn[0] = wide
-    return extractor
-
-
-def improved_distribution(probs: np.ndarray, masks: np.ndarray, advantage: np.ndarray, tau: float) -> np.ndarray:
-    """``q(a) ~ pi(a) exp(A(a) / tau)`` over the available actions; ``tau = 0``: all on the argmax of
-    ``A`` (the policy's own action at 0, so it stays where no action gains)."""
-    if tau == 0:
-        q = np.zeros_like(probs)
-        q[np.arange(len(q)), np.where(masks, advantage, -np.inf).argmax(axis=1)] = 1.0
-        return q
-    logits = np.where(masks, np.log(np.maximum(probs, 1e-12)) + np.where(masks, advantage, 0.0) / tau, -np.inf)
-    q = np.exp(logits - logits.max(axis=1, keepdims=True))
-    return q / q.sum(axis=1, keepdims=True)
-
-
-class Improved:
-    """The improved policy ``pi exp(A / tau)`` as a policy predictor for ``uav_marl.rollout`` (the
-    policy and the fitted critic, both evaluated per step): what the distillation aims at."""
-
-    def __init__(self, pred, predict, tau: float):
-        self.pred, self.predict, self.tau = pred, predict, tau
-
-    def initial_state(self, rows: int):
-        return None
-
-    def action_probabilities(self, observations, masks, state=None, episode_start=None):
-        import torch as th
-
-        probs, _ = self.pred.action_probabilities(observations[:, :self.pred.channels], masks)
-        base = np.where(masks.astype(bool), probs, -1.0).argmax(axis=1)
-        with th.no_grad():
-            adv = self.predict(th.as_tensor(observations, dtype=th.float32),
-                               th.as_tensor(np.asarray(masks, dtype=np.float32)), th.as_tensor(base)).numpy()
-        return improved_distribution(probs, masks.astype(bool), adv, self.tau), None
-
-
 def export(policy, start: str, out: Path, summary: dict, method: str) -> None:
     """The improved policy in the shipped format (``out/policy.{json,pt}``) under ``method`` (the
     plugin ``fpi.py`` registers it), the start's other metadata kept:
@@ -447,57 +281,6 @@ def export(policy, start: str, out: Path, summary: dict, method: str) -> None:
     meta.update(method=method, run=f"fitted_critic/{out.parent.name}/{out.name}", start=str(start),
                 final_eval=summary.get("validation_after", {}))
     export_policy(policy, out / "policy", meta)
-
-
-def merge(policy, critic_extractor, weight, bias, start: str, out: Path, method: str, channels: int = 3) -> Path:
-    """``softmax(logits_pi(o) + weight . phi_c(o) + bias)`` (= ``pi exp(A / tau)``: A's offset at the
-    policy's own action is the same for every action of a row, so it cancels) as one policy of the
-    same family with twice the channels and width: each layer block-diagonal, the policy's extractor
-    in the first half and the critic's in the second, the action layer reading both. So the improved
-    policy ships as an ordinary policy file (``out/policy.json``) and nothing is distilled. A critic
-    of ``channels`` > 3 (``--extra summary``) makes it a policy of the ``obs_summary`` windows whose
-    first half reads only the paper's three channels (zero weights on the others)."""
-    import torch as th
-    from gymnasium import spaces
-
-    from uav_marl import registry
-    from uav_marl.policies import policy_kwargs
-    from uav_marl.predictors import actor_observation_space, export_policy
-    from uav_marl.registry import build_dataclass
-
-    meta = json.loads(Path(start).read_text())
-    spec = registry.get(meta["algo"])
-    meta["params"].update(hidden=2 * meta["params"]["hidden"], channels=2 * meta["params"]["channels"])
-    meta["obs_channels"] = channels
-    params = build_dataclass(spec.params_class(), meta["params"], owner="merged params")
-    space = actor_observation_space(meta["obs_size"], meta.get("obs_channels", 3))
-    big = spec.policy_class()(space, spaces.Discrete(9), lambda _: 0.0,
-                              **policy_kwargs(params, spec.centralised, spec.recurrent, inference=True))
-    halves = (policy.pi_features_extractor, critic_extractor)
-    state = big.state_dict()
-    with th.no_grad():
-        for name in [k for k in state if k.startswith("features_extractor.")]:
-            key = name[len("features_extractor."):]
-            parts_ = [h.state_dict()[key] for h in halves]
-            if parts_[0].dim() == 1:  # biases: stacked
-                state[name] = th.cat(parts_)
-            elif key == "cnn.0.weight":  # the first convolution reads the same window (the policy's
-                own = th.zeros((parts_[0].shape[0], *parts_[1].shape[1:]))  # half: its 3 channels only)
-                own[:, :parts_[0].shape[1]] = parts_[0]
-                state[name] = th.cat([own, parts_[1]], dim=0)
-            else:  # block-diagonal: each half reads only its own half of the layer below
-                (o0, i0), (o1, i1) = parts_[0].shape[:2], parts_[1].shape[:2]
-                block = th.zeros((o0 + o1, i0 + i1, *parts_[0].shape[2:]))
-                block[:o0, :i0], block[o0:, i0:] = parts_
-                state[name] = block
-        state["action_net.weight"] = th.cat([policy.action_net.weight, weight], dim=1)
-        state["action_net.bias"] = policy.action_net.bias + bias
-    big.load_state_dict(state, strict=False)
-    for key in ("format", "parameters", "sha256"):
-        meta.pop(key, None)
-    meta.update(method=method, run=f"fitted_critic/{out.parent.name}/{out.name}", start=str(start), final_eval={})
-    export_policy(big, out / "policy", meta)
-    return out / "policy.json"
 
 
 def collect(actor, teacher, config, seeds, batch: int = 50):
@@ -518,37 +301,6 @@ def collect(actor, teacher, config, seeds, batch: int = 50):
                 part.append(value)
             world.step(actions, check=False)
     return tuple(th.as_tensor(np.concatenate(part)) for part in out)
-
-
-def heldout_fit(predict2, X, M, Bi, held, masks, target, sigma, ws) -> dict:
-    """On the held-out episodes' rows: R^2 of each fitted head (the available actions other than the
-    policy's own), and for each weight ``w`` the labelled gains in observation and in exploration
-    (x 10^3, raw units) of the action the fitted ``A_obs + w A_expl`` picks (the own action at 0
-    included), against the oracle's pick on the labels themselves (the policy's own: 0)."""
-    import torch as th
-
-    idx = np.flatnonzero(held)
-    with th.no_grad():
-        f = np.concatenate([predict2(X[i], M[i], Bi[i]).numpy() for i in np.array_split(idx, max(1, len(idx) // 4096))])
-    y = target[idx]  # (rows, 2, 9)
-    own = np.zeros_like(masks[idx])
-    own[np.arange(len(idx)), Bi.numpy()[idx]] = True
-    m = masks[idx] & ~own
-    out = {"heldout_rows": int(len(idx))}
-    for h, name in enumerate(("obs", "expl")):
-        err = np.where(m, (f[:, h] - y[:, h]) ** 2, 0.0).sum()
-        out[f"r2_{name}"] = round(float(1 - err / np.where(m, (y[:, h] - y[:, h][m].mean()) ** 2, 0.0).sum()), 4)
-    avail, rows = masks[idx], np.arange(len(idx))
-    for w in ws:
-        def pick(v):
-            return np.where(avail, np.where(own, 0.0, v), -np.inf).argmax(1)
-        mine = pick(sigma["obs"] * f[:, 0] + w * sigma["expl"] * f[:, 1])
-        best = pick(sigma["obs"] * y[:, 0] + w * sigma["expl"] * y[:, 1])
-        for who, a_ in (("fitted", mine), ("oracle", best)):
-            out[f"w{w}_{who}_pick_gain_obs_e3"] = round(float(y[rows, 0, a_].mean() * sigma["obs"] * 1e3), 4)
-            out[f"w{w}_{who}_pick_gain_expl_e3"] = round(float(y[rows, 1, a_].mean() * sigma["expl"] * 1e3), 4)
-        out[f"w{w}_changed"] = round(float((mine != Bi.numpy()[idx]).mean()), 4)
-    return out
 
 
 def gated_picks(predict2, X, M, Bi, held, masks, target, sigma, w: float, folder: Path) -> dict:

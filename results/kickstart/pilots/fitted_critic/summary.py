@@ -1,6 +1,7 @@
 """The held-out (or any) episodes CSV of this pilot as a table: per method and action mode the two
 rates with the two-stage bootstrap interval (``uav_marl.stats.summarize``: runs, then episodes), and
-each ``pilot-fpi*`` run paired with the ``mappo-dagger-aco`` run it started from on the same seeds,
+each ``pilot-fpi*`` (and ``mappo-fpi-aco``) run paired with the ``mappo-dagger-aco`` run it started
+from on the same seeds,
 and each learned method paired with A-CMOMMT and ACO by episode seed.
 
     python summary.py heldout/episodes.csv > heldout/summary.txt   (also writes heldout/summary.csv)
@@ -46,7 +47,7 @@ for _, r in s.sort_values("observation_rate_mean", ascending=False).iterrows():
     cells = [f"{r[f'{m}_mean']:.3f} [{r[f'{m}_ci_low']:.3f}, {r[f'{m}_ci_high']:.3f}]" for m in RATES]
     print(f"| {r['method']} | {r['action_mode']} | {r['episodes']} | {r['runs']} | {cells[0]} | {cells[1]} |")
 print()
-for method in sorted(m for m in df.method.unique() if m.startswith("pilot-fpi")):
+for method in sorted(m for m in df.method.unique() if m.startswith("pilot-fpi") or m == "mappo-fpi-aco"):
     print(f"{method} minus the mappo-dagger-aco run it started from, same seeds (mean +- standard error):")
     for mode in ("sample", "spread"):
         mine = df[(df.method == method) & (df.action_mode == mode)]
