@@ -27,3 +27,11 @@ fpi evaluate --method pilot-fpi-summary --scenario train --episodes 100 --seed 6
 python summary.py heldout/episodes.csv > heldout/summary.txt
 python summary.py fresh/episodes.csv > fresh/summary.txt
 python summary.py --out pooled heldout/episodes.csv fresh/episodes.csv confirm/episodes.csv > pooled/summary.txt
+# the registered variant mappo-fpi-aco (uav-marl train runs the step; results/models/mappo-fpi-aco)
+# on the same three sets
+for s in "50 30000 heldout" "100 60000 fresh" "100 70000 confirm"; do
+    set -- $s
+    uav-marl evaluate --method mappo-fpi-aco --scenario train --episodes $1 --seed $2 $modes --out $3/episodes.csv
+    python summary.py $3/episodes.csv > $3/summary.txt
+done
+python summary.py --out pooled heldout/episodes.csv fresh/episodes.csv confirm/episodes.csv > pooled/summary.txt
