@@ -30,11 +30,11 @@ def one_thread():
     torch.set_num_threads(1)
 
 
-def start_policy(tmp_path, config=SMALL):
+def start_policy(tmp_path, config=SMALL, seed=0):
     """An untrained ``mappo-fpi-aco`` policy of the tiny width, shipped and loaded as a run's is."""
     spec = registry.get("mappo-fpi-aco")
     params = spec.make_params({**TINY, "improve_episodes": 2})
-    torch.manual_seed(0)
+    torch.manual_seed(seed)
     policy = spec.policy_class()(actor_observation_space(config.obs_size), spaces.Discrete(9), lambda _: 0.0,
                                  **policy_kwargs(params, spec.centralised, spec.recurrent, inference=True))
     import dataclasses
@@ -115,3 +115,25 @@ def test_the_step_needs_the_paper_layout_and_a_feed_forward_policy(tmp_path):
     with pytest.raises(UsageError, match="needs a feed-forward policy"):
         train(RunSpec("rmappo", "train", seed=0, timesteps=8, out=str(tmp_path),
                       params={**TINY, "improve_episodes": 1}), progress=False)
+
+
+def test_labels_of_another_start_are_set_aside_not_reused(tmp_path):
+    from uav_marl.improve import improve_run
+
+    params = registry.get("mappo-fpi-aco").make_params({**TINY, "improve_episodes": 2, "improve_horizon": 2,
+                                                        "improve_epochs": 1})
+    start_policy(tmp_path / "a")
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in ("start.json", "start.pt"):
+        (run / name.replace("start", "policy")).write_bytes((tmp_path / "a" / name).read_bytes())
+    assert improve_run(run / "policy.json", SMALL, params, 0, run / "improve", evaluate=lambda pred: {"ok": 1}) == {
+        "ok": 1}
+    assert json.loads((run / "policy.json").read_text())["params"]["hidden"] == 2 * TINY["hidden"]
+    old = json.loads((run / "improve" / "start.json").read_text())["sha256"]
+    start_policy(tmp_path / "b", seed=1)  # another start policy of the same run (as after an extension)
+    for name in ("start.json", "start.pt"):
+        (run / name.replace("start", "policy")).write_bytes((tmp_path / "b" / name).read_bytes())
+    improve_run(run / "policy.json", SMALL, params, 0, run / "improve", evaluate=lambda pred: {})
+    assert (run / f"improve_{old[:8]}" / "chunks").is_dir()  # the first start's labels, kept aside
+    assert json.loads((run / "improve" / "start.json").read_text())["sha256"] != old

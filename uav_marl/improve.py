@@ -402,16 +402,22 @@ def improve_run(start_json: Path, config: ScenarioConfig, params, seed: int, fol
     episodes of the run's exported policy ``start_json`` into ``folder/chunks`` (resuming), fits
     the critic, merges the improved policy over ``start_json`` (the start is kept as
     ``folder/start.{json,pt}``) and returns ``evaluate(merged predictor)``; ``folder/summary.json``
-    records the labelling, the critic's held-out statistics and the step's size."""
+    records the labelling, the critic's held-out statistics and the step's size. A ``folder`` whose
+    start is another policy (the run was extended since) is renamed ``folder_<its hash>``."""
     import shutil
 
     from tqdm import tqdm
 
     from uav_marl.predictors import load_policy
 
-    folder.mkdir(parents=True, exist_ok=True)
     start_json = Path(start_json)
     keep = folder / "start.json"
+    own = json.loads(start_json.read_text())["sha256"]
+    if keep.exists() and json.loads(keep.read_text())["sha256"] != own:
+        # the run's policy changed since (a run extended by --resume): those labels are another
+        # policy's, so they are set aside, not reused or deleted
+        folder.rename(folder.with_name(f"{folder.name}_{json.loads(keep.read_text())['sha256'][:8]}"))
+    folder.mkdir(parents=True, exist_ok=True)
     if not keep.exists():  # the run's own policy, before the step (a rerun starts from it again)
         shutil.copyfile(start_json.with_suffix(".pt"), folder / "start.pt")
         shutil.copyfile(start_json, keep)
