@@ -233,6 +233,17 @@ class Critic:
         f = self.head(self.extractor({"obs": x, "action_mask": m})).view(-1, 2, 9)
         return f - f.gather(2, b[:, None, None].expand(-1, 2, 1))
 
+    def gains(self, index: np.ndarray | None = None) -> np.ndarray:
+        """``predict2`` on the labelled rows ``index`` (default all), in blocks of 4096: ``(rows, 2, 9)``."""
+        import torch as th
+
+        r = self.rows
+        index = np.arange(len(r.obs)) if index is None else index
+        with th.no_grad():
+            return np.concatenate([self.predict2(th.as_tensor(r.obs[i]), th.as_tensor(r.masks[i], dtype=th.float32),
+                                                 th.as_tensor(r.base[i])).numpy()
+                                   for i in np.array_split(index, max(1, len(index) // 4096))])
+
     def advantage(self, w: float) -> Callable:
         """``(x, m, b) -> A``: the combined gain in units of its labels' standard deviation."""
         return lambda x, m, b: self.rows.combine(self.predict2(x, m, b), w)
@@ -242,14 +253,9 @@ class Critic:
         own), and for each weight ``w`` the labelled gains (x 10^3, raw units) of the action the
         fitted ``A_obs + w A_expl`` picks (the own action at 0 included), against the oracle's pick on
         the labels themselves."""
-        import torch as th
-
         r = self.rows
         idx = np.flatnonzero(r.held)
-        with th.no_grad():
-            f = np.concatenate([self.predict2(th.as_tensor(r.obs[i]), th.as_tensor(r.masks[i], dtype=th.float32),
-                                              th.as_tensor(r.base[i])).numpy()
-                                for i in np.array_split(idx, max(1, len(idx) // 4096))])
+        f = self.gains(idx)
         y, avail, rows_ = r.target[idx], r.masks[idx], np.arange(len(idx))
         own = np.zeros_like(avail)
         own[rows_, r.base[idx]] = True
@@ -316,8 +322,7 @@ class Improved:
     policy and the fitted critic, both evaluated per step); ``merge`` writes it as one network."""
 
     def __init__(self, pred, predict: Callable, tau: float):
-        self.pred, self.predict, self.tau = pred, predict, tau
-        self.channels = None  # reads whatever the critic reads; the policy its own channels of it
+        self.pred, self.predict, self.tau = pred, predict, tau  # the policy reads its own channels of the critic's
 
     def initial_state(self, rows: int):
         return None
@@ -436,13 +441,7 @@ def improve_run(start_json: Path, config: ScenarioConfig, params, seed: int, fol
                                  report_ws=(params.improve_w,))
     critic_s = time.perf_counter() - started
     adv = critic.advantage(params.improve_w)
-    import torch as th
-
-    with th.no_grad():
-        fitted = np.concatenate([adv(th.as_tensor(rows.obs[i:i + 4096]), th.as_tensor(rows.masks[i:i + 4096],
-                                                                                       dtype=th.float32),
-                                     th.as_tensor(rows.base[i:i + 4096])).numpy()
-                                 for i in range(0, len(rows.obs), 4096)])
+    fitted = rows.combine(critic.gains(), params.improve_w)
     q = improved_distribution(rows.probs, rows.masks, fitted, params.improve_tau)
     merged_js = merge(pred.policy, critic, params.improve_w, params.improve_tau, json.loads(keep.read_text()),
                       start_json.with_suffix(""))

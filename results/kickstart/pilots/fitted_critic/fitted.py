@@ -189,7 +189,7 @@ def fit(a) -> None:
     th.manual_seed(a.seed)  # before the policy loads (its layers' initialisation draws), as the pilot always did
     data = load_chunks(Path(a.out), a.extra)
     rows = LabelledRows.from_chunks(data, a.seed)
-    obs, masks, probs, target, sigma, held = rows.obs, rows.masks, rows.probs, rows.target, rows.sigma, rows.held
+    obs, masks, probs, target, sigma = rows.obs, rows.masks, rows.probs, rows.target, rows.sigma
     combine = rows.combine
     episodes = np.unique(data["seed"])
     pred = load_policy(a.policy)
@@ -200,11 +200,9 @@ def fit(a) -> None:
                                   log=lambda epoch, h: print("critic epoch", epoch, json.dumps(h), flush=True))
     critic_s = time.perf_counter() - started
     predict2 = critic_.predict2
-    X, M, Bi = th.as_tensor(obs), th.as_tensor(masks, dtype=th.float32), th.as_tensor(rows.base)
-    gates = gated_picks(predict2, X, M, Bi, held, masks, target, sigma, a.w_expl, Path(a.out)) if a.gates else {}
-    with th.no_grad():
-        fitted2 = np.concatenate([predict2(X[i:i + 4096], M[i:i + 4096], Bi[i:i + 4096]).numpy()
-                                  for i in range(0, len(X), 4096)])
+    X, M = th.as_tensor(obs), th.as_tensor(masks, dtype=th.float32)
+    gates = gated_picks(critic_, a.w_expl, Path(a.out)) if a.gates else {}
+    fitted2 = critic_.gains()
     advantage = combine(target, a.w_expl) if a.raw else combine(fitted2, a.w_expl)
     config = get_scenario("train").replace(obs_summary=a.extra == "summary")  # the windows the critic reads
     val = list(range(10000, 10000 + a.val_episodes))
@@ -303,22 +301,21 @@ def collect(actor, teacher, config, seeds, batch: int = 50):
     return tuple(th.as_tensor(np.concatenate(part)) for part in out)
 
 
-def gated_picks(predict2, X, M, Bi, held, masks, target, sigma, w: float, folder: Path) -> dict:
+def gated_picks(critic, w: float, folder: Path) -> dict:
     """On the held-out rows: the labelled gains (x 10^3) of the fitted ``A_obs + w A_expl``'s pick
     when the UAVs a gate marks as tracking keep the policy's own action. The gates read the UAV's
     sensing disc: the largest ``P``, the largest average of ``P`` (factor 0.8), the largest
     ``min(P_t, P_t-1)`` (two detections in a row), each above its 50th, 70th and 85th percentile;
     and, as the oracle, a true target in the disc. Whether any gate a UAV could compute keeps the
     observation the step gives up."""
-    import torch as th
-
-    idx = np.flatnonzero(held)
-    with th.no_grad():
-        f = np.concatenate([predict2(X[i], M[i], Bi[i]).numpy() for i in np.array_split(idx, max(1, len(idx) // 4096))])
+    r = critic.rows
+    masks, target, sigma = r.masks, r.target, r.sigma
+    idx = np.flatnonzero(r.held)
+    f = critic.gains(idx)
     files = sorted((folder / "chunks").glob("extra_*[0-9].npz"))
     extra = np.concatenate([np.load(x)["extra"] for x in files])
     extra = extra.reshape(-1, *extra.shape[2:])[idx].astype(np.float32)
-    window = X[idx, 0].numpy()
+    window = r.obs[idx, 0]
     disc = sensing_disc(window.shape[-1])
 
     def largest(v):
@@ -326,7 +323,7 @@ def gated_picks(predict2, X, M, Bi, held, masks, target, sigma, w: float, folder
 
     features = {"P": largest(window), "average of P (0.8)": largest(extra[:, 9]),
                 "min(P_t, P_t-1)": largest(np.minimum(window, extra[:, 4]))}
-    y, base, rows = target[idx], Bi.numpy()[idx], np.arange(len(idx))
+    y, base, rows = target[idx], r.base[idx], np.arange(len(idx))
     avail, own = masks[idx], np.zeros_like(masks[idx])
     own[rows, base] = True
     pick = np.where(avail, np.where(own, 0.0, sigma["obs"] * f[:, 0] + w * sigma["expl"] * f[:, 1]), -np.inf).argmax(1)
