@@ -28,7 +28,6 @@ MODELS = Path(__file__).resolve().parents[3] / "models"
 class Ensemble:
     def __init__(self, members, rule):
         self.members, self.rule = members, rule
-        self.channels = max(m.channels for m in members)
 
     def initial_state(self, rows):
         return None

@@ -355,7 +355,7 @@ def main() -> None:
     lab.add_argument("--futures", type=int, default=2)
     lab.add_argument("--horizon", type=int, default=10)
     lab.add_argument("--every", type=int, default=4)
-    lab.add_argument("--seed-base", type=int, default=5_000_000)
+    lab.add_argument("--seed-base", type=int, default=improve.IMPROVE_SEED_BASE)
     lab.add_argument("--worker", type=int, default=0)
     lab.add_argument("--workers", type=int, default=1)
     fe = sub.add_parser("features")
