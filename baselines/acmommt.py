@@ -32,6 +32,8 @@ class ACMOMMTParams:
         w_low: weight of a target another known UAV already sees.
         epsilon: a resultant shorter than this counts as none (waypoint mode).
         patience: steps without getting closer before a waypoint is redrawn.
+        belief: the target-probability map read: ``"paper"`` (``P_i``) or ``"filter"`` (the filtered
+            belief, ``belief_filter``; the variant ``acmommt-filter``).
     """
 
     p_min: float = 0.7
@@ -44,6 +46,7 @@ class ACMOMMTParams:
     w_low: float = 0.25
     epsilon: float = 1e-3
     patience: int = 5
+    belief: str = "paper"
 
     def __post_init__(self):
         if not 0 <= self.do1 <= self.do2 <= self.do3:
@@ -54,6 +57,8 @@ class ACMOMMTParams:
             raise ValueError("acmommt: p_min and w_low must be in [0, 1]")
         if self.patience < 1:
             raise ValueError("acmommt: patience must be >= 1")
+        if self.belief not in ("paper", "filter"):
+            raise ValueError(f"acmommt: belief must be 'paper' or 'filter', got {self.belief!r}")
 
 
 def target_attraction(d: np.ndarray, do1: float, do2: float, do3: float, do4: float) -> np.ndarray:

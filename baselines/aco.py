@@ -34,6 +34,8 @@ class ACOParams:
             ``1 - exp(-(t - E)/lambda)``).
         epsilon: floor of the heuristic value.
         p_min: believed-target threshold of the tracking override.
+        belief: the target-probability map read: ``"paper"`` (``P_i``) or ``"filter"`` (the filtered
+            belief, ``belief_filter``; the variant ``aco-filter``).
     """
 
     rho: float = 0.5
@@ -45,6 +47,7 @@ class ACOParams:
     info_timescale: float = 1.0
     epsilon: float = 1e-3
     p_min: float = 0.7
+    belief: str = "paper"
 
     def __post_init__(self):
         for name in ("rho", "rho_regrow", "q0", "p_min"):
@@ -54,6 +57,8 @@ class ACOParams:
             raise ValueError("aco: tau_min must be in (0, 1)")
         if self.alpha < 0 or self.beta < 0 or self.info_timescale <= 0 or self.epsilon <= 0:
             raise ValueError("aco: alpha, beta >= 0 and info_timescale, epsilon > 0")
+        if self.belief not in ("paper", "filter"):
+            raise ValueError(f"aco: belief must be 'paper' or 'filter', got {self.belief!r}")
 
 
 TAU_MAX = 1.0

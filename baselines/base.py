@@ -35,7 +35,11 @@ class NoParams:
 
 
 class Controller:
-    """Base class: subclasses set ``name``, ``Params`` and implement ``act``."""
+    """Base class: subclasses set ``name``, ``Params`` and implement ``act``.
+
+    A ``Params`` with a ``belief`` field (``"paper"`` or ``"filter"``) says which target-probability
+    map the controller reads: with ``"filter"``, ``act`` sees the filtered belief as
+    ``knowledge.probability`` (``TeamKnowledge.belief``)."""
 
     name: ClassVar[str] = "controller"
     Params: ClassVar[type] = NoParams
@@ -62,6 +66,9 @@ class Controller:
     ) -> tuple[np.ndarray, Any]:
         if self.config is None or observation.config != self.config:
             self.reset(observation.config)
+        which = getattr(self.params, "belief", "paper")  # a controller that reads the filtered belief
+        if which != "paper":
+            observation = dataclasses.replace(observation, probability=observation.belief(which))
         actions = check_team_actions(self.act(observation, deterministic), observation.n_uavs,
                                      f"{self.name}.act() output")
         # Never an unavailable action: fall back to stay (always available).

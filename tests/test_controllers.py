@@ -33,7 +33,7 @@ def test_never_emits_unavailable_action(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_predict_protocol_and_seeding(name):
-    config = uav_marl.ScenarioConfig(n_uavs=4, max_steps=30)
+    config = uav_marl.ScenarioConfig(n_uavs=4, max_steps=30).replace(**registry.get(name).eval_overrides())
 
     def episode(seed):
         env = uav_marl.parallel_env(config)
@@ -56,7 +56,7 @@ def test_knowledge_holds_no_ground_truth_of_targets():
     names = {f.name for f in dataclasses.fields(TeamKnowledge)}
     assert not any("target" in n for n in names)
     assert names == {"config", "t", "observations", "action_masks", "own_cells", "neighbours",
-                     "probability", "search_status", "uav_locations"}
+                     "probability", "search_status", "uav_locations", "filtered"}
 
 
 def test_defaults_follow_baselines_md():

@@ -20,7 +20,8 @@ LAYERS = {
     "uav_marl": 7,  # the package: re-exports config, belief, env
     "uav_marl.rollout": 8, "uav_marl.vec_env": 8, "uav_marl.policies": 8, "uav_marl.predictors": 8.2,
     "baselines.base": 8, "baselines.perception": 8.5, "baselines.acmommt": 9, "baselines.aco": 9.5,
-    "baselines.lawnmower": 9.5, "baselines.greedy": 9.5, "baselines": 10,
+    "baselines.lawnmower": 9.5, "baselines.greedy": 9.5, "baselines.planner": 9, "baselines.references": 9.5,
+    "baselines": 10,
     "uav_marl.harness": 10.6, "uav_marl.store": 10.7, "uav_marl.stats": 10.8, "uav_marl.plots": 10.8,
     "uav_marl.runner": 10.9, "uav_marl.evaluation": 11,
     "uav_marl.imitation": 10.5, "uav_marl.improve": 10.5,
@@ -28,7 +29,7 @@ LAYERS = {
     "uav_marl.learning": 12,
     "tuning": 13, "tuning.samplers": 13, "tuning.storage": 13, "tuning.pruning": 13.2, "tuning.study": 13.5,
     "uav_marl.report": 13.2, "uav_marl.convergence": 13.3, "uav_marl.figures": 13.3, "uav_marl.ablation": 13.4,
-    "uav_marl.experiments": 13.5,
+    "uav_marl.ceiling": 13.4, "uav_marl.experiments": 13.5,
     "uav_marl.cli": 14, "uav_marl.__main__": 15,
 }
 

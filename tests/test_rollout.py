@@ -102,8 +102,9 @@ def test_batched_episodes_equal_one_by_one(policy):
 @pytest.mark.parametrize("method", registry.names("heuristic"))
 def test_batched_heuristic_episodes_equal_the_env_path(method):
     seeds = [21, 22, 23]
-    together = run_episodes(make_predictor(method), CONFIG, seeds, method, batch=3)
-    through_env = env_episodes(make_predictor(method), CONFIG, seeds, method)
+    config = CONFIG.replace(**registry.get(method).eval_overrides())  # the filter variants keep their belief
+    together = run_episodes(make_predictor(method), config, seeds, method, batch=3)
+    through_env = env_episodes(make_predictor(method), config, seeds, method)
     _same(together, through_env)
 
 

@@ -32,9 +32,10 @@ def finished(study):
 
 
 def test_every_method_has_a_sampler_whose_params_are_accepted():
+    """Every contender (references show what is possible; they are not tuned)."""
     from uav_marl.evaluation import check_method_params
 
-    for method in registry.names():
+    for method in (m for m in registry.names() if not registry.get(m).reference):
         study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
         trial = study.ask()
         params = registry.get(method).sample(trial)

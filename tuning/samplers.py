@@ -68,10 +68,15 @@ def sample_dagger_params(trial: optuna.Trial) -> dict[str, Any]:
     }
 
 
-def sample_acmommt_params(trial: optuna.Trial) -> dict[str, Any]:
+#: The believed-target threshold's range on the paper's maps and on the filtered belief (a target
+#: the filter has seen two or three times is near 0.5, not 0.9).
+P_MIN_RANGE = {"paper": (0.5, 0.95), "filter": (0.05, 0.95)}
+
+
+def sample_acmommt_params(trial: optuna.Trial, belief: str = "paper") -> dict[str, Any]:
     dr1 = trial.suggest_float("dr1", 0.3, 2.0)
     return {
-        "p_min": trial.suggest_float("p_min", 0.5, 0.95),
+        "p_min": trial.suggest_float("p_min", *P_MIN_RANGE[belief]),
         "do2": trial.suggest_float("do2", 0.1, 1.0),
         "do4_extra": trial.suggest_float("do4_extra", 0.5, 4.0),
         "dr1": dr1,
@@ -80,7 +85,7 @@ def sample_acmommt_params(trial: optuna.Trial) -> dict[str, Any]:
     }
 
 
-def sample_aco_params(trial: optuna.Trial) -> dict[str, Any]:
+def sample_aco_params(trial: optuna.Trial, belief: str = "paper") -> dict[str, Any]:
     return {
         "rho": trial.suggest_float("rho", 0.1, 0.9),
         "rho_regrow": trial.suggest_float("rho_regrow", 1e-3, 0.2, log=True),
@@ -88,7 +93,7 @@ def sample_aco_params(trial: optuna.Trial) -> dict[str, Any]:
         "beta": trial.suggest_float("beta", 0.0, 4.0),
         "q0": trial.suggest_float("q0", 0.5, 1.0),
         "info_timescale": trial.suggest_float("info_timescale", 0.25, 4.0, log=True),
-        "p_min": trial.suggest_float("p_min", 0.5, 0.95),
+        "p_min": trial.suggest_float("p_min", *P_MIN_RANGE[belief]),
     }
 
 
@@ -105,6 +110,26 @@ def sample_greedy_params(trial: optuna.Trial) -> dict[str, Any]:
         "w_track": trial.suggest_float("w_track", 0.0, 2.0),
         "w_overlap": trial.suggest_float("w_overlap", 0.0, 4.0),
     }
+
+
+def sample_planner_params(trial: optuna.Trial) -> dict[str, Any]:
+    """The max-coverage planner (``baselines.planner``): look-ahead discount and weight, and the
+    weight of staleness, which trades observation for exploration."""
+    return {
+        "gamma": trial.suggest_float("gamma", 0.3, 0.95),
+        "w_future": trial.suggest_float("w_future", 0.0, 2.0),
+        "w_explore": trial.suggest_float("w_explore", 0.0, 2.0),
+    }
+
+
+def sample_acmommt_filter_params(trial: optuna.Trial) -> dict[str, Any]:
+    """A-CMOMMT on the filtered belief: its search space, the threshold over the filter's range."""
+    return sample_acmommt_params(trial, "filter")
+
+
+def sample_aco_filter_params(trial: optuna.Trial) -> dict[str, Any]:
+    """ACO on the filtered belief: its search space, the threshold over the filter's range."""
+    return sample_aco_params(trial, "filter")
 
 
 def sample_random_params(trial: optuna.Trial) -> dict[str, Any]:

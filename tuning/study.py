@@ -337,21 +337,19 @@ def heldout_comparison(method: str, params: dict[str, Any], scenario: str, uavs:
     and ``heldout_summary.csv`` (means and the paired difference with a 95% bootstrap interval)."""
     import pandas as pd
 
-    from uav_marl.evaluation import bootstrap_ci, params_tag, read_rows, run_tasks
+    from uav_marl.evaluation import params_tag, read_rows, run_tasks
+    from uav_marl.stats import paired_difference
 
     tasks = [EpisodeTask(method, scenario, n, HELDOUT_SEED_BASE + k, p)
              for p in (None, params) for n in uavs for k in range(episodes)]
     run_tasks(tasks, out_dir / "heldout.csv", jobs=jobs, desc="held-out episodes")
     df = read_rows(out_dir / "heldout.csv")
     default, tuned = df[df.params == "default"], df[df.params == params_tag(params)]
-    paired = default.merge(tuned, on=["n_uavs", "seed"], suffixes=("_default", "_tuned"))
     rows = []
     for metric in ("observation_rate", "exploration_rate", "mean_uav_return"):
-        diff = (paired[f"{metric}_tuned"] - paired[f"{metric}_default"]).to_numpy()
-        lo, hi = bootstrap_ci(diff)
-        rows.append({"metric": metric, "episodes": len(diff), "default": paired[f"{metric}_default"].mean(),
-                     "tuned": paired[f"{metric}_tuned"].mean(), "difference": diff.mean(),
-                     "ci_low": lo, "ci_high": hi})
+        d = paired_difference(tuned, default, metric, on=("n_uavs", "seed"))
+        rows.append({"metric": metric, "episodes": d["pairs"], "default": d["b"], "tuned": d["a"],
+                     "difference": d["difference"], "ci_low": d["ci_low"], "ci_high": d["ci_high"]})
     table = pd.DataFrame(rows)
     write_atomic(out_dir / "heldout_summary.csv", table.to_csv(index=False, float_format="%.6g"))
     return table

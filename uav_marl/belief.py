@@ -193,3 +193,104 @@ def fuse_uav_locations(
 def probability_from_log_odds(log_odds: np.ndarray) -> np.ndarray:
     """``P = 1 / (1 + exp(Q))`` (the paper's ``Q = ln(1/P - 1)``)."""
     return 1.0 / (1.0 + np.exp(log_odds))
+
+
+# ---------------------------------------------------------------------------------- Bayes filter
+# Beyond the paper: a grid Bayes filter over the same readings as the log-odds maps above. The
+# paper's map forgets 90% of its evidence each step (eq. (15) with eta = 0.1); this one carries it
+# forward through the targets' motion. Per cell a probability ``b`` that it holds a target (cells
+# independent), prior ``n_targets / cells``; each step (1) predict with the one-step motion kernel
+# of a target uniform in its cell (``motion_kernel``; mass leaving the grid folded back, as targets
+# reflect), (2) add the log-likelihood ratio of the readings (``reading_log_likelihood``: the paper's
+# increment (14) with its sign turned, since the paper's ``Q = ln(1/P - 1)`` is the log-odds of *no*
+# target), (3) fuse: ``local`` adds the readings of the UAV's neighbours ``N_i,t`` and then averages
+# its neighbours' log-odds with the weights of eq. (17), as (15)-(16) do with the decay replaced by
+# the prediction (a convex combination, so no reading is counted twice by the averaging); ``team``
+# adds every UAV's readings to one belief all UAVs share. ``docs/model.md``, "Beyond the paper".
+
+#: The filter beliefs a scenario can keep beside the paper's maps (``ScenarioConfig.belief_filter``).
+FILTER_BELIEFS = ("none", "local", "team")
+#: Probabilities are kept in ``[P_FLOOR, 1 - P_FLOOR]`` between the predict and the update.
+P_FLOOR = 1e-9
+
+
+@functools.lru_cache(maxsize=64)
+def motion_kernel(speed: float, samples: int = 96) -> np.ndarray:
+    """``(2r + 1, 2r + 1)`` probabilities, ``[dx + r, dy + r]``: the cell offset of a target placed
+    uniformly in its cell after one step of ``speed`` cells on a uniform heading (``r = ceil(speed)``;
+    a midpoint rule over ``samples`` positions per axis and ``4 samples`` headings, symmetrised).
+    Speed 0.5: stay 0.443, each side 0.119, each corner 0.020. Read-only; ``[[1.0]]`` for speed 0."""
+    if speed <= 0:
+        kernel = np.ones((1, 1))
+    else:
+        r = int(np.ceil(speed))
+        u = (np.arange(samples) + 0.5) / samples
+        heading = (np.arange(4 * samples) + 0.5) * (2.0 * np.pi / (4 * samples))
+        # Offsets over the joint law of (x in the cell, y in the cell, heading): (S, S, A) points.
+        dx = np.floor(u[:, None, None] + speed * np.cos(heading)[None, None, :]).astype(np.int64)
+        dy = np.floor(u[None, :, None] + speed * np.sin(heading)[None, None, :]).astype(np.int64)
+        dx, dy = np.broadcast_arrays(dx, dy)
+        counts = np.zeros((2 * r + 1, 2 * r + 1))
+        np.add.at(counts, (dx.ravel() + r, dy.ravel() + r), 1.0)
+        kernel = counts / counts.sum()
+        kernel = (kernel + kernel[::-1] + kernel[:, ::-1] + kernel[::-1, ::-1]) / 4.0  # the law's symmetries
+        kernel = (kernel + kernel.T) / 2.0
+    kernel.setflags(write=False)
+    return kernel
+
+
+def predict_probability(prob: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """One prediction step of the filter: ``prob`` ``(..., W, H)`` spread by ``kernel``, the mass
+    leaving the grid folded back onto the cells it reflects into (offset ``-1`` of cell 0 lands in
+    cell 0, ``-2`` in cell 1, ...). Shifted adds, one per kernel cell; no loop over cells."""
+    r = kernel.shape[0] // 2
+    if r == 0:
+        return prob.copy()
+    w, h = prob.shape[-2:]
+    if r > min(w, h):
+        raise ValueError(f"motion kernel radius {r} exceeds the grid {w}x{h}")
+    out = np.zeros((*prob.shape[:-2], w + 2 * r, h + 2 * r))
+    for dx in range(2 * r + 1):
+        for dy in range(2 * r + 1):
+            k = kernel[dx, dy]
+            if k > 0:
+                out[..., dx : dx + w, dy : dy + h] += k * prob
+    for i in range(r):  # fold the x borders, then the y borders (corners fold twice, as reflections do)
+        out[..., r + i, :] += out[..., r - 1 - i, :]
+        out[..., r + w - 1 - i, :] += out[..., r + w + i, :]
+    out = out[..., r : r + w, :]
+    for i in range(r):
+        out[..., r + i] += out[..., r - 1 - i]
+        out[..., r + h - 1 - i] += out[..., r + h + i]
+    return out[..., r : r + h]
+
+
+def reading_log_likelihood(increments: np.ndarray) -> np.ndarray:
+    """The log-likelihood ratio of a UAV's readings, ``ln(P(z | target) / P(z | none))`` per cell:
+    ``n1 ln(P_D/P_F) + n0 ln((1-P_D)/(1-P_F))`` for one reading per sensed cell, which is the paper's
+    increment (14) with its sign turned (the paper's log-odds are those of *no* target)."""
+    return -increments
+
+
+def logit(prob: np.ndarray) -> np.ndarray:
+    prob = np.clip(prob, P_FLOOR, 1.0 - P_FLOOR)
+    return np.log(prob) - np.log1p(-prob)
+
+
+def filter_step(log_odds: np.ndarray, evidence: np.ndarray, adjacency, kernel: np.ndarray, mode: str) -> np.ndarray:
+    """One step of the Bayes filter: ``log_odds`` ``(..., m, W, H)`` of a target per cell (``m = n``
+    for ``local``, 1 for ``team``), ``evidence`` ``(..., n, W, H)`` each UAV's reading
+    log-likelihoods this step (``reading_log_likelihood``), ``adjacency`` (or a ``Neighbourhood``)
+    ``(..., n, n)``. Returns the new log-odds, clipped to ``+-Q_MAX``."""
+    predicted = logit(predict_probability(1.0 / (1.0 + np.exp(-log_odds)), kernel))
+    if mode == "team":
+        out = predicted + evidence.sum(axis=-3, keepdims=True)
+    elif mode == "local":
+        hood = _neighbourhood(adjacency)
+        lead = hood.adjacency.shape[:-1]
+        flat_e = evidence.reshape(*lead, -1)
+        pre_fusion = predicted.reshape(*lead, -1) + hood.adjacency.astype(np.float64) @ flat_e
+        out = (hood.weights @ pre_fusion).reshape(predicted.shape)
+    else:
+        raise ValueError(f"filter mode must be 'local' or 'team', got {mode!r}")
+    return np.clip(out, -Q_MAX, Q_MAX, out=out)

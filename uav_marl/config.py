@@ -21,7 +21,9 @@ TRACKING_REWARDS = ("per_uav", "shared")
 EXPLORATION_REWARDS = ("difference", "refresh", "coverage")
 #: Fields that shape what a UAV observes: the only ones of a method's training variant that also
 #: apply when it is evaluated (its network is built for them); the world is the scenario's.
-OBSERVATION_FIELDS = ("obs_size", "obs_summary", "obs_clock")
+OBSERVATION_FIELDS = ("obs_size", "obs_summary", "obs_clock", "belief_filter", "obs_filter")
+#: The beliefs a world can keep beside the paper's maps (``uav_marl.belief.FILTER_BELIEFS``).
+BELIEF_FILTERS = ("none", "local", "team")
 REAL_FIELDS = ("p_detect", "p_false_alarm", "sensing_radius", "comm_radius", "decay", "w_track", "w_explore",
                "w_overlap", "target_speed")
 #: Sizes beyond these cannot fit this suite's dense per-UAV maps on an ordinary machine.
@@ -75,6 +77,14 @@ class ScenarioConfig:
             cannot see coming; with it, the SB3 training env also treats the time limit as the end
             of the task (no bootstrapped value past it: Pardo et al. 2018, "Time Limits in
             Reinforcement Learning"). The PettingZoo env still reports it as a truncation.
+        belief_filter: beyond the paper. ``"none"`` (the paper's maps only), ``"local"`` or
+            ``"team"``: the world also keeps a grid Bayes filter of the same readings
+            (``uav_marl.belief.filter_step``): ``local`` per UAV, from the readings that reach it
+            through its links as the paper's fusion does; ``team`` one belief from every UAV's
+            readings. The paper's maps, the world and every random stream are unchanged by it.
+        obs_filter: beyond the paper. Add the window of the UAV's filtered belief (the probability
+            of a target per cell) as a channel of the observation, after the paper's three and the
+            summary's; needs ``belief_filter`` other than ``"none"``.
     """
 
     width: int = 20
@@ -97,6 +107,8 @@ class ScenarioConfig:
     exploration_reward: str = "difference"
     obs_summary: bool = False
     obs_clock: bool = False
+    belief_filter: str = "none"
+    obs_filter: bool = False
 
     def __post_init__(self) -> None:
         for name in ("width", "height", "n_uavs", "n_targets", "max_steps", "obs_size"):
@@ -150,13 +162,15 @@ class ScenarioConfig:
                 f"(the smaller grid side), got {self.target_speed!r}"
             )
         for name, allowed in (("target_motion", TARGET_MOTIONS), ("tracking_reward", TRACKING_REWARDS),
-                              ("exploration_reward", EXPLORATION_REWARDS)):
+                              ("exploration_reward", EXPLORATION_REWARDS), ("belief_filter", BELIEF_FILTERS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ScenarioConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("obs_summary", "obs_clock"):
+        for name in ("obs_summary", "obs_clock", "obs_filter"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"ScenarioConfig.{name} must be true or false, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))
+        if self.obs_filter and self.belief_filter == "none":
+            raise ValueError("ScenarioConfig.obs_filter needs a filter belief: set belief_filter to 'local' or 'team'")
         if self.obs_summary and min(self.width, self.height) < self.obs_size:
             raise ValueError(f"ScenarioConfig.obs_summary needs a grid at least obs_size = {self.obs_size} wide "
                              f"and high, got {self.width}x{self.height}")

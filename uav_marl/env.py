@@ -216,13 +216,18 @@ class UavSearchTrackEnv(ParallelEnv):
 
     def cognitive_maps(self, agent: str) -> dict[str, np.ndarray]:
         """The UAV's own full-grid maps (copies): ``probability`` P_i, ``search_status`` E_i (the
-        last step each cell was known to be sensed, 0 = never), ``uav_locations`` L_i."""
+        last step each cell was known to be sensed, 0 = never), ``uav_locations`` L_i, and with a
+        ``belief_filter`` its ``filtered`` belief (the probability of a target per cell)."""
         i = self.agent_name_mapping[agent]
-        return {
+        maps = {
             "probability": probability_from_log_odds(self.world.log_odds[i]),
             "search_status": self.world.search_status[i].copy(),
             "uav_locations": self.world.uav_locations[i].copy(),
         }
+        filtered = self.world.filtered_probability()
+        if filtered is not None:
+            maps["filtered"] = filtered[i].copy()
+        return maps
 
     def knowledge(self) -> TeamKnowledge:
         """What each UAV knows now, stacked over UAVs (row ``i`` is UAV ``i``'s own knowledge).

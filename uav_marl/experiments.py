@@ -176,6 +176,15 @@ def add_commands(sub) -> None:
     add_scheduler_flag(ab)
     ab.set_defaults(func=ablation_command)
 
+    from uav_marl.ceiling import add_arguments as add_ceiling_arguments
+
+    add_ceiling_arguments(esub.add_parser(
+        "ceiling", help="every method beside the privileged references and the per-step bound (beyond the paper)",
+        description="The training scenario and Fig. 7's points on seeds no tuning has seen, every heuristic and "
+                    "reference and the chosen learned methods; tables of rates, headroom closed and paired "
+                    "differences against A-CMOMMT and ACO; resumable.",
+        epilog="example: uav-marl experiment ceiling --jobs 2 --out results/ceiling"))
+
     from uav_marl.report import report_command
 
     rp = esub.add_parser("report", help="results/README.md: the paper's figures and tables beside ours",

@@ -31,7 +31,9 @@ from typing import Any, Callable, Mapping
 
 from uav_marl.config import OBSERVATION_FIELDS, ScenarioConfig
 
-KINDS = ("heuristic", "learned")
+#: ``reference``: a privileged controller that reads the ground truth (``baselines.references``),
+#: reported beside the contenders to show what is possible, never a teacher.
+KINDS = ("heuristic", "learned", "reference")
 
 
 def resolve(entry_point: str | Any) -> Any:
@@ -53,7 +55,9 @@ class MethodSpec:
 
     Attributes:
         name: the name users type (``--method``), CSV rows carry and the registry is keyed by.
-        kind: ``"heuristic"`` (a controller deciding from ``TeamKnowledge``) or ``"learned"``.
+        kind: ``"heuristic"`` (a controller deciding from ``TeamKnowledge``), ``"learned"`` or
+            ``"reference"`` (a privileged controller: the rollout hands it the episode's
+            ``WorldCopy``, the truth; its class says ``privileged = True`` and no other kind's may).
         params: entry point of the parameter dataclass (controller params, or ``TrainParams``).
         sampler: entry point of ``sample(trial) -> dict`` for ``uav-marl tune`` (``None``: the
             method cannot be tuned; ``tune`` says so).
@@ -99,8 +103,8 @@ class MethodSpec:
                              f"got {self.name!r}")
         if self.kind not in KINDS:
             raise ValueError(f"method {self.name!r}: kind must be one of {KINDS}, got {self.kind!r}")
-        if self.kind == "heuristic" and self.predictor is None:
-            raise ValueError(f"heuristic method {self.name!r} needs a predictor (its controller class)")
+        if self.kind in ("heuristic", "reference") and self.predictor is None:
+            raise ValueError(f"{self.kind} method {self.name!r} needs a predictor (its controller class)")
         if self.kind == "learned" and (self.algorithm is None or self.policy is None):
             raise ValueError(f"learned method {self.name!r} needs an algorithm and a policy class")
         if self.timesteps is not None and (isinstance(self.timesteps, bool) or not isinstance(self.timesteps, int)
@@ -149,7 +153,16 @@ class MethodSpec:
         if self.learned:
             raise ValueError(f"{self.name} is a learned method: load its policy with "
                              "uav_marl.predictors.load_policy")
-        return resolve(self.predictor)(self.make_params(params))
+        cls = resolve(self.predictor)
+        if bool(getattr(cls, "privileged", False)) != (self.kind == "reference"):
+            raise ValueError(f"method {self.name!r} is registered as a {self.kind} but its class "
+                             f"{getattr(cls, '__name__', cls)} is {'' if self.kind == 'reference' else 'not '}"
+                             "expected to read the truth: only kind 'reference' may name a privileged class")
+        return cls(self.make_params(params))
+
+    @property
+    def reference(self) -> bool:
+        return self.kind == "reference"
 
 
 def build_dataclass(cls: type, values: Mapping[str, Any] | None, owner: str):
@@ -242,6 +255,61 @@ _HEURISTICS = (
 for _name, _controller, _params, _text in _HEURISTICS:
     register(_name, kind="heuristic", predictor=_controller, params=_params,
              sampler=f"tuning.samplers:sample_{_name}_params", description=_text)
+
+# Beyond the paper (issue 31): the heuristics on a Bayes filter of the same readings
+# (``ScenarioConfig.belief_filter``, ``uav_marl.belief.filter_step``), each UAV's own (``local``),
+# with the best trial of their tuning studies (``uav-marl tune --metric sum --scenario train --uavs 5
+# --episodes 8``, 30 trials each, ``results/tuning/<method>__train__sum``; ``results/ceiling/README.md``).
+_FILTER = {"belief_filter": "local"}
+TUNED_PLANNER = {
+    "gamma": 0.319349550431399,
+    "w_future": 1.4386135362652461,
+    "w_explore": 0.4831908244465214,
+}
+TUNED_ACO_FILTER = {
+    "rho": 0.7044189656753846,
+    "rho_regrow": 0.028313050249209024,
+    "alpha": 1.863019087910685,
+    "beta": 0.778815534905414,
+    "q0": 0.8701747608356398,
+    "info_timescale": 3.720398949526356,
+    "p_min": 0.07929687446398431,
+}
+TUNED_ACMOMMT_FILTER = {
+    "p_min": 0.07558867426446694,
+    "do2": 0.34274075583895436,
+    "do4_extra": 1.8194939388196394,
+    "dr1": 0.95635987802838,
+    "dr2": 2.60050183397073,
+    "w_low": 0.044398572477731935,
+}
+register("planner-filter", kind="heuristic", predictor="baselines.planner:PlannerController",
+         params="baselines.planner:PlannerParams", sampler="tuning.samplers:sample_planner_params",
+         defaults=TUNED_PLANNER, overrides=_FILTER,
+         description="max-coverage planner on each UAV's filtered belief, slack spent on stale cells "
+                     "(beyond the paper)")
+register("acmommt-filter", variant_of="acmommt", defaults={"belief": "filter", **TUNED_ACMOMMT_FILTER},
+         overrides=_FILTER, sampler="tuning.samplers:sample_acmommt_filter_params",
+         description="A-CMOMMT reading each UAV's filtered belief instead of the paper's map (beyond the paper)")
+register("aco-filter", variant_of="aco", defaults={"belief": "filter", **TUNED_ACO_FILTER}, overrides=_FILTER,
+         sampler="tuning.samplers:sample_aco_filter_params",
+         description="ACO reading each UAV's filtered belief instead of the paper's map (beyond the paper)")
+# Privileged references (kind "reference", ``baselines.references``): they read the truth and show
+# what is possible; never contenders, never teachers. The planner's are planner-filter's settings:
+# the belief is the only difference.
+_REFERENCES = (
+    ("ref-truth", "TruthPlanner", "baselines.planner:PlannerParams", TUNED_PLANNER,
+     "REFERENCE: the max-coverage planner on the true targets"),
+    ("ref-indisc", "InDiscPlanner", "baselines.references:InDiscParams", {**TUNED_PLANNER, "memory": 10},
+     "REFERENCE: the planner on the targets seen inside the UAVs' discs (perfect detection), remembered 10 steps"),
+    ("ref-indisc-m0", "InDiscPlanner", "baselines.references:InDiscParams", {**TUNED_PLANNER, "memory": 0},
+     "REFERENCE: the planner on the targets inside the UAVs' discs now (perfect detection, no memory)"),
+    ("ref-bound", "CoverageBound", "baselines.base:NoParams", {},
+     "REFERENCE: per-step upper bound of the observation rate (best disc placement each step; unreachable)"),
+)
+for _name, _cls, _params, _defaults, _text in _REFERENCES:
+    register(_name, kind="reference", predictor=f"baselines.references:{_cls}", params=_params, defaults=_defaults,
+             description=_text)
 
 _PPO = "stable_baselines3:PPO"
 _RPPO = "sb3_contrib:RecurrentPPO"

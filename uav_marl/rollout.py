@@ -19,9 +19,13 @@ forward pass per step, and each episode's results equal its one-by-one run:
   together for the rest of the episode ("lockstep"); the rule is deterministic and works for any
   UAV count.
 
-Heuristics decide by their own rule (mode ``native``). Episodes are identified by their seed:
-copy ``b`` of the ``World`` is reset from ``episode_seed_sequence(seed)`` exactly as
-``env.reset(seed=seed)`` does, so an episode is the same alone, in any batch and through the env.
+Heuristics decide by their own rule (mode ``native``). A team predictor whose class says
+``privileged = True`` (a reference, ``baselines.references``; the registry allows it only for kind
+``reference``) is handed the episode's ``WorldCopy``, the truth, instead of ``TeamKnowledge``; its
+``after_step(copy)`` is called after every step and its ``result(row)`` gives the episode's row.
+Episodes are identified by their seed: copy ``b`` of the ``World`` is reset from
+``episode_seed_sequence(seed)`` exactly as ``env.reset(seed=seed)`` does, so an episode is the same
+alone, in any batch and through the env.
 Rendering and per-step hooks are options of the one loop (``run_episodes``).
 """
 
@@ -249,6 +253,7 @@ def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], metho
     stats = [EpisodeStats(config, np.zeros(n)) for _ in seeds]
     rngs = [np.random.default_rng(controller_seed(method, s)) for s in seeds]
     policy = is_policy(predictor)
+    privileged = not policy and bool(getattr(predictor, "privileged", False))
     if policy:
         state = predictor.initial_state(n * len(seeds))
     else:
@@ -265,8 +270,9 @@ def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], metho
         else:
             actions = np.empty((len(seeds), n), dtype=np.int64)
             for k, p in enumerate(team):
-                a, states[k] = p.predict(world.knowledge(k, obs[k]), state=states[k],
-                                         episode_start=episode_start[k * n:(k + 1) * n], deterministic=True)
+                seen = world.copy(k) if privileged else world.knowledge(k, obs[k])
+                a, states[k] = p.predict(seen, state=states[k], episode_start=episode_start[k * n:(k + 1) * n],
+                                         deterministic=True)
                 actions[k] = check_team_actions(a, n, f"{method}'s predict() output")
         episode_start[:] = False
         if hooks.on_batch_step is not None:
@@ -275,9 +281,14 @@ def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], metho
         cells, targets = world.uav_positions, world.target_cells
         for k in range(len(seeds)):
             stats[k].update(cells[k], targets[k], world.rewards[k])
+        if privileged:
+            for k, p in enumerate(team):
+                p.after_step(world.copy(k))
         hooks.after_step(world, first)
     hooks.close()
     out = [s.result(world.metrics(k), world.t) for k, s in enumerate(stats)]
+    if privileged:
+        out = [p.result(row) for p, row in zip(team, out)]
     for row in out:  # the batch's time, shared among its episodes
         row["wall_seconds"] /= len(out)
     return out

@@ -55,6 +55,22 @@ def bootstrap_ci(values: np.ndarray, level: float = 0.95, resamples: int = 2000,
     return stratified_interval([np.asarray(values)], level, resamples, seed)
 
 
+def paired_difference(a, b, metric: str, on: Sequence[str] = ("scenario", "n_uavs", "seed")) -> dict[str, float]:
+    """``a - b`` on ``metric``, paired by episode (the ``on`` columns; every method meets the same
+    episode on the same seed): each side's rows are first averaged over its runs (a learned
+    method's training seeds), in order of first appearance. The mean of each side over the pairs,
+    the mean difference and its 95% percentile bootstrap interval, the number of pairs."""
+    on = list(on)
+    left = a.groupby(on, sort=False)[metric].mean().reset_index()
+    right = b.groupby(on, sort=False)[metric].mean().reset_index()
+    paired = left.merge(right, on=on, suffixes=("_a", "_b")).dropna()
+    diff = (paired[f"{metric}_a"] - paired[f"{metric}_b"]).to_numpy(dtype=np.float64)
+    lo, hi = bootstrap_ci(diff) if len(diff) else (float("nan"), float("nan"))
+    return {"a": float(paired[f"{metric}_a"].mean()), "b": float(paired[f"{metric}_b"].mean()),
+            "difference": float(diff.mean()) if len(diff) else float("nan"), "ci_low": lo, "ci_high": hi,
+            "pairs": len(diff)}
+
+
 def summarize(df, metrics: Iterable[str] = METRICS):
     """One row per setting (``GROUP_FIELDS``): episodes, runs, then mean / std / ci_low / ci_high /
     iqm per metric. A learned method's rows are pooled over its runs (training seeds), the interval

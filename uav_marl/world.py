@@ -60,6 +60,8 @@ class TeamKnowledge:
         probability: ``(n, W, H)`` fused target-probability maps ``P_i``.
         search_status: ``(n, W, H)`` fused search-status maps ``E_i`` (step last sensed, 0 = never).
         uav_locations: ``(n, W, H)`` fused UAV-location maps ``L_i``.
+        filtered: ``(n, W, H)`` each UAV's filtered belief (probability of a target per cell) when
+            the scenario keeps one (``belief_filter``), else ``None``.
     """
 
     config: ScenarioConfig
@@ -71,10 +73,23 @@ class TeamKnowledge:
     probability: np.ndarray
     search_status: np.ndarray
     uav_locations: np.ndarray
+    filtered: np.ndarray | None = None
 
     @property
     def n_uavs(self) -> int:
         return self.config.n_uavs
+
+    def belief(self, which: str) -> np.ndarray:
+        """The target-probability maps ``(n, W, H)`` a controller reads: ``"paper"`` (``P_i``) or
+        ``"filter"`` (the filtered belief; a ``ValueError`` when the scenario keeps none)."""
+        if which == "paper":
+            return self.probability
+        if which == "filter":
+            if self.filtered is None:
+                raise ValueError("this controller reads the filtered belief: run it on a scenario with "
+                                 "belief_filter 'local' or 'team' (its registered variant sets it)")
+            return self.filtered
+        raise ValueError(f"belief must be 'paper' or 'filter', got {which!r}")
 
 
 def _check_positions(value, shape: tuple[int, int], size: tuple[int, int], name: str, integer: bool) -> np.ndarray:
@@ -180,6 +195,10 @@ class World:
         self.reward_parts = (np.zeros((b, n)), np.zeros((b, n)), np.zeros((b, n)))  # r1, r2, r3 of the last step
         self.masks = self.tables.mask_table[self.uav_positions[..., 0], self.uav_positions[..., 1]]
         self.target_cells = np.floor(self.target_positions).astype(np.int64)  # the cells targets occupy
+        if c.belief_filter != "none":  # beyond the paper: a Bayes filter of the same readings
+            m = n if c.belief_filter == "local" else 1
+            prior = float(belief.logit(np.array(min(c.n_targets / c.n_cells, 0.5))))
+            self.filter_log_odds = np.full((b, m, *self.shape), prior)
 
     def _neighbours(self) -> np.ndarray:
         """``N_i,t`` as a bool adjacency ``(B, n, n)`` with a true diagonal (``R_c = 0``: only it)."""
@@ -198,7 +217,9 @@ class World:
         stage = self._stage if self.timings is not None else _call
         stage("motion", self._move, actions)
         sensed, detections = stage("sensing+detections", self._sense)
-        paid = stage("belief update+fusion", self._update_maps, sensed, detections)
+        paid, increments = stage("belief update+fusion", self._update_maps, sensed, detections)
+        if self.config.belief_filter != "none":
+            stage("belief filter", self._filter, increments)
         stage("metrics+rewards", self._score, paid)
 
     def check_actions(self, actions: np.ndarray) -> None:
@@ -283,10 +304,10 @@ class World:
         detections.reshape(-1)[(self._row_base + within)[hit]] = True
         return sensed, detections[:, :, pad : pad + w, pad : pad + h]
 
-    def _update_maps(self, sensed: np.ndarray, detections: np.ndarray) -> np.ndarray | None:
+    def _update_maps(self, sensed: np.ndarray, detections: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
         """4. Section 4's update and fusion (``uav_marl.belief``), and the global coverage ``F``;
         returns the refresh or coverage exploration reward where the scenario pays it (priced on the
-        maps before this step's update), else ``None``."""
+        maps before this step's update, else ``None``) and this step's increments (14)."""
         c, t = self.config, self.t
         paid = None
         if c.exploration_reward == "refresh":
@@ -299,7 +320,13 @@ class World:
         self.search_status = belief.fuse_search_status(self.search_status, sensed, self._hood, t)
         self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self._hood, self.shape)
         self.coverage[sensed.any(axis=1)] = t
-        return paid
+        return paid, increments
+
+    def _filter(self, increments: np.ndarray) -> None:
+        """4b. Beyond the paper: the Bayes filter of the same readings (``belief.filter_step``)."""
+        c = self.config
+        self.filter_log_odds = belief.filter_step(self.filter_log_odds, belief.reading_log_likelihood(increments),
+                                                  self._hood, belief.motion_kernel(c.target_speed), c.belief_filter)
 
     def _score(self, paid: np.ndarray | None) -> None:
         """5. Metrics (7) (``uav_marl.metrics``) and rewards (35)-(38) (``uav_marl.rewards``)."""
@@ -332,6 +359,8 @@ class World:
         if c.obs_summary:
             obs[:, :, 3] = block_means(self.probability(), c.obs_size)
             obs[:, :, 4] = block_means(self.search_status / float(max(self.t, 1)), c.obs_size)
+        if c.obs_filter:
+            obs[:, :, 3 + 2 * c.obs_summary] = self.windows(self.filtered_probability())
         if c.obs_clock:
             obs[:, :, -1] = self.clock()
         return obs
@@ -380,6 +409,14 @@ class World:
         """``(B, n, W, H)``: every UAV's target-probability map ``P_i``."""
         return belief.probability_from_log_odds(self.log_odds)
 
+    def filtered_probability(self) -> np.ndarray | None:
+        """``(B, n, W, H)``: every UAV's filtered belief, the probability of a target per cell (the
+        ``team`` belief is one map all UAVs share); ``None`` without ``belief_filter``."""
+        if self.config.belief_filter == "none":
+            return None
+        prob = 1.0 / (1.0 + np.exp(-self.filter_log_odds))
+        return np.broadcast_to(prob, (self.batch, self.config.n_uavs, *self.shape))
+
     def replicate(self, b: int, k: int) -> World:
         """A new world of ``k`` copies of copy ``b`` now: its state and its random streams (each
         copy's target and sensor generators are copies of ``b``'s), nothing shared with this world.
@@ -405,6 +442,8 @@ class World:
         index = np.asarray(copies, dtype=np.int64)
         for name in _STATE_ARRAYS:
             setattr(self, name, getattr(source, name)[index])  # fancy indexing copies
+        if self.config.belief_filter != "none":
+            self.filter_log_odds = source.filter_log_odds[index]
         self.reward_parts = tuple(p[index] for p in source.reward_parts)
         self.t = source.t
         self.target_rngs = [_copy.deepcopy(source.target_rngs[i]) for i in index]
@@ -430,6 +469,7 @@ class World:
             action_masks=self.masks[b].copy(), own_cells=self.uav_positions[b].copy(),
             neighbours=self.adjacency[b].copy(), probability=belief.probability_from_log_odds(self.log_odds[b]),
             search_status=self.search_status[b].copy(), uav_locations=self.uav_locations[b].copy(),
+            filtered=None if self.config.belief_filter == "none" else self.filtered_probability()[b].copy(),
         )
 
     def metrics(self, b: int) -> dict:
@@ -493,6 +533,10 @@ class WorldCopy:
 
     def probability(self) -> np.ndarray:
         return belief.probability_from_log_odds(self.log_odds)
+
+    def filtered_probability(self) -> np.ndarray | None:
+        prob = self.parent.filtered_probability()
+        return None if prob is None else prob[self.index]
 
     def knowledge(self, observations: np.ndarray | None = None) -> TeamKnowledge:
         return self.parent.knowledge(self.index, observations)

@@ -1,0 +1,152 @@
+"""The Bayes-filter belief beside the paper's maps (``uav_marl.belief.filter_step``, ``belief_filter``)."""
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from uav_marl import belief
+from uav_marl.config import ScenarioConfig, get_scenario
+from uav_marl.world import World
+
+
+def test_motion_kernel_of_the_paper_speed():
+    k = belief.motion_kernel(0.5)
+    assert k.shape == (3, 3) and k.sum() == pytest.approx(1.0)
+    assert k[1, 1] == pytest.approx(0.443, abs=2e-3)
+    assert k[0, 1] == k[1, 0] == k[2, 1] == k[1, 2] == pytest.approx(0.119, abs=2e-3)
+    assert k[0, 0] == pytest.approx(0.020, abs=2e-3)
+    assert np.allclose(k, k.T) and np.allclose(k, k[::-1])
+    assert belief.motion_kernel(0.0).shape == (1, 1)
+    assert belief.motion_kernel(1.5).shape == (5, 5)
+
+
+@pytest.mark.parametrize("speed", [0.5, 1.0, 1.7])
+def test_prediction_folds_mass_back_as_reflection_does(speed):
+    """The shifted-add prediction equals scipy's convolution with half-sample reflection (an
+    independent implementation), and keeps the mass."""
+    rng = np.random.default_rng(0)
+    prob = rng.random((2, 3, 9, 7))
+    kernel = belief.motion_kernel(speed)
+    out = belief.predict_probability(prob, kernel)
+    ref = ndimage.convolve(prob, kernel[None, None], mode="reflect")
+    assert np.allclose(out, ref)
+    assert np.allclose(out.sum(axis=(-2, -1)), prob.sum(axis=(-2, -1)))
+
+
+def _run(config, seeds=(3, 4), steps=30, actions_seed=0):
+    world = World(config, len(seeds))
+    world.reset(list(seeds))
+    rng = np.random.default_rng(actions_seed)
+    for _ in range(steps):
+        world.step(rng.integers(0, 9, (len(seeds), config.n_uavs)))
+    return world
+
+
+def test_the_filter_leaves_the_paper_world_bit_for_bit():
+    paper = _run(get_scenario("train"))
+    for mode in ("local", "team"):
+        filtered = _run(get_scenario("train").replace(belief_filter=mode, obs_filter=True))
+        for name in ("uav_positions", "target_positions", "log_odds", "search_status", "uav_locations", "coverage",
+                     "target_observed_steps", "rewards"):
+            assert np.array_equal(getattr(paper, name), getattr(filtered, name)), name
+        assert np.array_equal(paper.observations(), filtered.observations()[:, :, :3])
+
+
+def _reference_filter(config, worlds_log_odds, increments_per_step, adjacencies):
+    """The filter recomputed outside the world from each step's recovered readings."""
+    kernel = belief.motion_kernel(config.target_speed)
+    prior = np.log(config.n_targets / config.n_cells) - np.log1p(-config.n_targets / config.n_cells)
+    m = config.n_uavs if config.belief_filter == "local" else 1
+    ell = np.full((m, config.width, config.height), prior)
+    for evidence, adjacency in zip(increments_per_step, adjacencies):
+        pred = ndimage.convolve(1 / (1 + np.exp(-ell)), kernel[None], mode="reflect")
+        pred = np.log(pred) - np.log1p(-pred)
+        if config.belief_filter == "team":
+            ell = pred + evidence.sum(axis=0, keepdims=True)
+        else:
+            w = belief.fusion_weights(adjacency)
+            ell = np.einsum("ij,jxy->ixy", w, pred + np.einsum("ij,jxy->ixy", adjacency.astype(float), evidence))
+        ell = np.clip(ell, -belief.Q_MAX, belief.Q_MAX)
+    return ell
+
+
+@pytest.mark.parametrize("mode", ["local", "team"])
+def test_the_filter_is_the_bayes_update_of_the_readings_the_paper_maps_hold(mode):
+    """Without communication (W = A = I) each UAV's readings are recoverable from its own paper map,
+    ``Delta_t = Q_t - eta Q_{t-1}`` (eqs. (14)-(16)); the world's filter equals the filter of
+    those readings recomputed independently (scipy's reflecting convolution for the prediction)."""
+    config = get_scenario("train").replace(belief_filter=mode, comm_radius=0.0)
+    world = World(config, 1)
+    world.reset([11])
+    rng = np.random.default_rng(1)
+    previous, readings, adjacencies = world.log_odds[0].copy(), [], []
+    for _ in range(25):
+        world.step(rng.integers(0, 9, (1, config.n_uavs)))
+        delta = world.log_odds[0] - config.decay * previous
+        readings.append(-delta)
+        adjacencies.append(world.adjacency[0])
+        previous = world.log_odds[0].copy()
+    expected = _reference_filter(config, None, readings, adjacencies)
+    assert np.allclose(world.filter_log_odds[0], expected, atol=1e-8)
+
+
+def test_the_filter_carries_evidence_the_paper_map_forgets():
+    """UAVs hovering over static targets: after 15 steps the filter is sure of the target cells in
+    their discs and of the empty ones, where the paper's map (eta = 0.1) is about one reading; the
+    team belief is one map for all UAVs."""
+    uavs = np.array([[4, 4], [14, 14], [4, 14], [14, 4], [10, 10]])
+    targets = np.array([[4.5, 5.5], [13.2, 14.7], [5.5, 13.5], [15.5, 3.5], [10.5, 11.5], [0.5, 19.5],
+                        [19.5, 0.5]])
+    for mode in ("local", "team"):
+        config = get_scenario("train").replace(belief_filter=mode, target_speed=0.0)
+        world = World(config, 1)
+        world.reset([7], {"uav_positions": uavs, "target_positions": targets})
+        for _ in range(15):
+            world.step(np.zeros((1, 5), dtype=np.int64))
+        prob, paper = world.filtered_probability()[0], world.probability()[0]
+        watched = targets[:5].astype(int)
+        assert prob.shape == (5, 20, 20)
+        assert prob[np.arange(5), watched[:, 0], watched[:, 1]].min() > 0.99
+        sensed = world.search_status[0] > 0
+        empty = sensed.copy()
+        empty[:, watched[:, 0], watched[:, 1]] = False
+        assert prob[empty].max() < 0.05
+        assert paper[np.arange(5), watched[:, 0], watched[:, 1]].min() < 0.99
+        if mode == "team":
+            assert all(np.array_equal(prob[0], prob[i]) for i in range(5))
+
+
+def test_filter_observation_channel_and_knowledge():
+    config = get_scenario("train").replace(belief_filter="local", obs_filter=True, obs_summary=True, obs_clock=True)
+    world = _run(config, seeds=(2,), steps=12)
+    obs = world.observations()
+    assert obs.shape[2] == 7  # P, E/t, L, two summaries, the filter, the clock (last)
+    assert np.allclose(obs[:, :, 5], world.windows(world.filtered_probability()))
+    assert np.all(obs[:, :, -1] == world.clock())
+    k = world.knowledge(0)
+    assert np.allclose(k.filtered, world.filtered_probability()[0])
+    assert k.belief("filter") is k.filtered and k.belief("paper") is k.probability
+    plain = _run(get_scenario("train"), seeds=(2,), steps=2).knowledge(0)
+    assert plain.filtered is None
+    with pytest.raises(ValueError, match="belief_filter"):
+        plain.belief("filter")
+
+
+def test_filter_survives_branching():
+    config = get_scenario("train").replace(belief_filter="local")
+    world = _run(config, seeds=(1, 2), steps=10)
+    branch = world.replicate(1, 2)
+    assert np.array_equal(branch.filter_log_odds[0], world.filter_log_odds[1])
+    actions = np.zeros((2, config.n_uavs), dtype=np.int64)
+    branch.step(actions)
+    world.step(actions)
+    assert np.array_equal(branch.filter_log_odds[1], world.filter_log_odds[1])
+
+
+def test_filter_fields_are_checked():
+    with pytest.raises(ValueError, match="belief_filter"):
+        ScenarioConfig(belief_filter="kalman")
+    with pytest.raises(ValueError, match="obs_filter"):
+        ScenarioConfig(obs_filter=True)
+    with pytest.raises(ValueError, match="obs_filter"):
+        ScenarioConfig(belief_filter="local", obs_filter=1)
