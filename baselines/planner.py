@@ -8,12 +8,15 @@ see). UAVs decide in index order; UAV ``i`` sees the cells that the earlier UAVs
 claimed (their discs' mass and staleness are taken off its maps), so one UAV may hold several
 targets while the others go elsewhere. For each of its 9 moves to cell ``c`` the score is::
 
-    V(c) + w_future * max_z gamma^{d(c, z)} V(z),    V = disc sums of (mass + w_explore * staleness / |disc|)
+    V(c) + w_future * max_z gamma^{d(c, z)} V(z),    V = disc sums of (mass + w * staleness / |disc|)
 
 with ``d`` the number of moves (Chebyshev distance), ``mass`` the expected number of targets per
 cell at the next step (the belief pushed through the targets' one-step motion) and ``staleness``
-``(t + 1 - E) / (t + 1)`` (1 for a cell never sensed). Array code over the grid; the loop is over
-UAVs (their claims are sequential), as in ``baselines.greedy``.
+``(t + 1 - E) / (t + 1)`` (1 for a cell never sensed). The staleness weight
+``w = w_explore + w_finish ((t + 1) / T)^finish_power`` grows towards the episode's end: the exploration rate (9)
+counts each cell's *last* sensing only, so a refresh late in the episode is the one that stays.
+Array code over the grid; the loop is over UAVs (their claims are sequential), as in
+``baselines.greedy``.
 """
 
 from __future__ import annotations
@@ -36,6 +39,9 @@ class PlannerParams:
         w_future: weight of the best discounted disc value seen from the moved-to cell.
         w_explore: weight of a disc's mean staleness, in expected targets (1: a whole stale disc is
             worth one target).
+        w_finish: added to ``w_explore`` times ``((t + 1) / T)^finish_power``, the share of the
+            episode taken (the exploration rate counts the last refresh of each cell).
+        finish_power: how late in the episode ``w_finish`` comes in (1: linearly).
         belief: the target-probability map read: ``"filter"`` (the filtered belief; the scenario
             must keep one, ``belief_filter``) or ``"paper"`` (the paper's ``P_i``).
         noise: scale of the random tie-breaking added to the scores.
@@ -44,15 +50,19 @@ class PlannerParams:
     gamma: float = 0.8
     w_future: float = 0.5
     w_explore: float = 0.3
+    w_finish: float = 0.0
+    finish_power: float = 1.0
     belief: str = "filter"
     noise: float = 1e-6
 
     def __post_init__(self):
         if not 0 <= self.gamma < 1:
             raise ValueError(f"planner: gamma must be in [0, 1), got {self.gamma!r}")
-        for name in ("w_future", "w_explore", "noise"):
+        for name in ("w_future", "w_explore", "w_finish", "noise"):
             if getattr(self, name) < 0:
                 raise ValueError(f"planner: {name} must be >= 0, got {getattr(self, name)!r}")
+        if self.finish_power <= 0:
+            raise ValueError(f"planner: finish_power must be > 0, got {self.finish_power!r}")
         if self.belief not in ("filter", "paper"):
             raise ValueError(f"planner: belief must be 'filter' or 'paper', got {self.belief!r}")
 
@@ -84,7 +94,7 @@ def disc_cover(cells: np.ndarray, radius: float, shape: tuple[int, int]) -> np.n
 
 def plan_moves(mass: np.ndarray, staleness: np.ndarray, own_cells: np.ndarray, masks: np.ndarray,
                shares: np.ndarray, fixed: list[np.ndarray], radius: float, params: PlannerParams,
-               rng: np.random.Generator) -> np.ndarray:
+               rng: np.random.Generator, clock: float = 0.0) -> np.ndarray:
     """One action per UAV.
 
     Args:
@@ -94,6 +104,7 @@ def plan_moves(mass: np.ndarray, staleness: np.ndarray, own_cells: np.ndarray, m
         shares: ``(n, n)`` bool, ``shares[i, j]``: UAV ``i`` sees the claim of an earlier UAV ``j``.
         fixed: per UAV, the cells ``(M, 2)`` of UAVs it knows of but does not coordinate with (their
             discs are taken as covered where they are).
+        clock: ``(t + 1) / T``, the share of the episode the move completes (``w_finish``).
     """
     n, w, h = mass.shape
     area = float(len(disc_offsets(radius)))
@@ -101,11 +112,12 @@ def plan_moves(mass: np.ndarray, staleness: np.ndarray, own_cells: np.ndarray, m
     claims = np.zeros((n, 2), dtype=np.int64)
     actions = np.zeros(n, dtype=np.int64)
     on_grid = masks.astype(bool)
+    weight = (params.w_explore + params.w_finish * clock ** params.finish_power) / area
     for i in range(n):
         earlier = np.flatnonzero(shares[i, :i])
         cells = np.concatenate([claims[earlier], np.asarray(fixed[i], dtype=np.int64).reshape(-1, 2)])
         free = ~disc_cover(cells, radius, (w, h))
-        value = disc_sums(mass[i] * free + (params.w_explore / area) * staleness[i] * free, radius)
+        value = disc_sums((mass[i] + weight * staleness[i]) * free, radius)
         cand = own_cells[i][None, :] + MOVES  # (9, 2)
         safe = np.where(on_grid[i][:, None], cand, own_cells[i][None, :])
         score = value[safe[:, 0], safe[:, 1]]
@@ -145,4 +157,4 @@ class PlannerController(Controller):
             keep = ~(cells[:, None, :] == linked[None]).all(-1).any(-1) if len(linked) else np.ones(len(cells), bool)
             fixed.append(cells[keep])
         return plan_moves(mass, staleness, k.own_cells, k.action_masks, k.neighbours, fixed, c.sensing_radius,
-                          self.params, self.rng)
+                          self.params, self.rng, clock=(k.t + 1) / c.max_steps)

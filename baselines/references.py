@@ -10,10 +10,11 @@ rollout (``uav_marl.rollout``) hands a predictor whose class says ``privileged =
   next-cell distribution from its exact position), all UAVs coordinated, staleness from the global
   coverage ``F``;
 - ``ref-indisc``: the same planner knowing only the targets inside the UAVs' discs, read with
-  perfect detection, remembered for ``memory`` steps (pushed through the targets' motion and
-  cleared where a disc looks again);
+  perfect detection, remembered for ``memory`` steps (10 as registered; pushed through the targets'
+  motion and cleared where a disc looks again);
+- ``ref-indisc-m0``: the same with no memory (only what the discs hold now);
 - ``ref-bound``: the per-step upper bound of the observation rate (``coverage_bound``). Its UAVs
-  stay; its row's observation rate is the bound and its exploration rate is not defined (empty).
+  stay; its row's observation rate is the bound, its other metrics are not defined (empty).
 """
 
 from __future__ import annotations
@@ -25,9 +26,10 @@ import numpy as np
 
 from baselines.base import NoParams, check_params
 from baselines.planner import PlannerParams, next_step_mass, plan_moves
+from uav_marl.belief import motion_kernel, predict_probability
 from uav_marl.config import ScenarioConfig
 from uav_marl.grid import disc_offsets
-from uav_marl.metrics import EXPLORATION_RATE, OBSERVATION_RATE, OBSERVATION_RATE_STD
+from uav_marl.metrics import DIAGNOSTICS, EXPLORATION_RATE, OBSERVATION_RATE, OBSERVATION_RATE_STD, RETURNS
 from uav_marl.world import WorldCopy
 
 
@@ -121,7 +123,7 @@ class _TeamPlanner(Reference):
         shares = np.ones((n, n), dtype=bool)
         fixed = [np.zeros((0, 2), dtype=np.int64)] * n
         return plan_moves(mass, staleness, world.uav_positions, world.masks, shares, fixed, c.sensing_radius,
-                          self.params, self.rng)
+                          self.params, self.rng, clock=(world.t + 1) / c.max_steps)
 
 
 class TruthPlanner(_TeamPlanner):
@@ -162,8 +164,6 @@ class InDiscPlanner(_TeamPlanner):
         seen = team_sensed(world)
         if world.t == 0:
             self.sightings = []
-        from uav_marl.belief import motion_kernel, predict_probability
-
         kernel = motion_kernel(c.target_speed)
         self.sightings = [predict_probability(m, kernel) * ~seen for m in self.sightings]
         now = np.zeros((c.width, c.height))
@@ -285,5 +285,5 @@ class CoverageBound(Reference):
 
     def result(self, row: dict[str, Any]) -> dict[str, Any]:
         steps, v = max(row["steps"], 1), self.config.n_targets
-        return {**row, OBSERVATION_RATE: self.held / (steps * v), EXPLORATION_RATE: float("nan"),
-                OBSERVATION_RATE_STD: float("nan")}
+        undefined = dict.fromkeys((EXPLORATION_RATE, OBSERVATION_RATE_STD, *RETURNS, *DIAGNOSTICS), float("nan"))
+        return {**row, **undefined, OBSERVATION_RATE: self.held / (steps * v)}

@@ -29,7 +29,7 @@ LAYERS = {
     "uav_marl.learning": 12,
     "tuning": 13, "tuning.samplers": 13, "tuning.storage": 13, "tuning.pruning": 13.2, "tuning.study": 13.5,
     "uav_marl.report": 13.2, "uav_marl.convergence": 13.3, "uav_marl.figures": 13.3, "uav_marl.ablation": 13.4,
-    "uav_marl.ceiling": 13.4, "uav_marl.experiments": 13.5,
+    "uav_marl.ceiling": 13.1, "uav_marl.experiments": 13.5,
     "uav_marl.cli": 14, "uav_marl.__main__": 15,
 }
 

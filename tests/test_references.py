@@ -152,3 +152,40 @@ def test_planner_claims_send_the_second_uav_elsewhere():
     alone = plan_moves(mass, staleness, own, masks, np.zeros((2, 2), dtype=bool), fixed, 1.5, params,
                        np.random.default_rng(0))
     assert alone[1] in (2, 3, 4)  # without the claim it follows the target too
+
+
+def test_planner_spends_more_on_staleness_as_the_episode_ends():
+    """One UAV between a target (east) and stale cells (west): early it follows the target; with
+    ``w_finish`` at the end of the episode the stale cells win (the exploration rate counts the last
+    refresh of each cell)."""
+    mass = np.zeros((1, 15, 5))
+    mass[0, 10, 2] = 1.0
+    staleness = np.zeros((1, 15, 5))
+    staleness[0, :4] = 1.0
+    args = (np.array([[7, 2]]), np.ones((1, 9), dtype=np.int8), np.ones((1, 1), dtype=bool),
+            [np.zeros((0, 2), dtype=np.int64)], 1.5)
+    params = PlannerParams(gamma=0.8, w_future=1.0, w_explore=0.5, w_finish=20.0, finish_power=4.0)
+    early = plan_moves(mass, staleness, *args, params, np.random.default_rng(0), clock=0.1)
+    late = plan_moves(mass, staleness, *args, params, np.random.default_rng(0), clock=1.0)
+    assert early[0] in (2, 3, 4) and late[0] in (6, 7, 8)
+    with pytest.raises(ValueError, match="finish_power"):
+        PlannerParams(finish_power=0.0)
+
+
+def test_experiment_ceiling_writes_its_tables_and_resumes(tmp_path, capsys):
+    from uav_marl.cli import main
+
+    args = ["experiment", "ceiling", "--methods", "random", "acmommt", "aco", "planner-filter", "ref-bound",
+            "--train-episodes", "2", "--fig7-episodes", "1", "--scales", "20x20", "--uavs", "4", "--jobs", "1",
+            "--out", str(tmp_path / "c")]
+    assert main(args) == 0
+    tables = (tmp_path / "c" / "tables.md").read_text()
+    assert "| ref-bound | PRIVILEGED" in tables and "headroom closed" in tables
+    assert "| planner-filter | filtered belief (local) | 2 |" in tables
+    assert (tmp_path / "c" / "fig7" / "fig7.png").exists()
+    capsys.readouterr()
+    main(args)  # everything there: nothing runs again
+    assert "already there, running 0" in capsys.readouterr().out
+    assert main(args[:-2] + ["--train-episodes", "-1", "--out", str(tmp_path / "d")]) == 2
+    assert "--train-episodes must be >= 0" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()

@@ -114,11 +114,14 @@ def sample_greedy_params(trial: optuna.Trial) -> dict[str, Any]:
 
 def sample_planner_params(trial: optuna.Trial) -> dict[str, Any]:
     """The max-coverage planner (``baselines.planner``): look-ahead discount and weight, and the
-    weight of staleness, which trades observation for exploration."""
+    weights of staleness (throughout and towards the episode's end), which trade observation for
+    exploration."""
     return {
         "gamma": trial.suggest_float("gamma", 0.3, 0.95),
         "w_future": trial.suggest_float("w_future", 0.0, 2.0),
         "w_explore": trial.suggest_float("w_explore", 0.0, 2.0),
+        "w_finish": trial.suggest_float("w_finish", 0.0, 6.0),
+        "finish_power": trial.suggest_float("finish_power", 1.0, 8.0, log=True),
     }
 
 

@@ -210,8 +210,11 @@ def probability_from_log_odds(log_odds: np.ndarray) -> np.ndarray:
 
 #: The filter beliefs a scenario can keep beside the paper's maps (``ScenarioConfig.belief_filter``).
 FILTER_BELIEFS = ("none", "local", "team")
-#: Probabilities are kept in ``[P_FLOOR, 1 - P_FLOOR]`` between the predict and the update.
-P_FLOOR = 1e-9
+#: The filter's arrays are float32 (its cost per step is memory-bound; ``benchmarks/bench_filter.py``).
+FILTER_DTYPE = np.float32
+#: Probabilities are kept in ``[P_FLOOR, 1 - P_FLOOR]`` between the predict and the update (the
+#: largest margin float32 resolves below 1).
+P_FLOOR = 1e-7
 
 
 @functools.lru_cache(maxsize=64)
@@ -249,12 +252,14 @@ def predict_probability(prob: np.ndarray, kernel: np.ndarray) -> np.ndarray:
     w, h = prob.shape[-2:]
     if r > min(w, h):
         raise ValueError(f"motion kernel radius {r} exceeds the grid {w}x{h}")
-    out = np.zeros((*prob.shape[:-2], w + 2 * r, h + 2 * r))
+    if r == 1 and w > 1 and h > 1:
+        return _predict_3x3(prob, kernel)
+    out = np.zeros((*prob.shape[:-2], w + 2 * r, h + 2 * r), dtype=prob.dtype)
     for dx in range(2 * r + 1):
         for dy in range(2 * r + 1):
             k = kernel[dx, dy]
             if k > 0:
-                out[..., dx : dx + w, dy : dy + h] += k * prob
+                out[..., dx : dx + w, dy : dy + h] += prob.dtype.type(k) * prob
     for i in range(r):  # fold the x borders, then the y borders (corners fold twice, as reflections do)
         out[..., r + i, :] += out[..., r - 1 - i, :]
         out[..., r + w - 1 - i, :] += out[..., r + w + i, :]
@@ -265,6 +270,33 @@ def predict_probability(prob: np.ndarray, kernel: np.ndarray) -> np.ndarray:
     return out[..., r : r + h]
 
 
+def _predict_3x3(prob: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """``predict_probability`` for a 3x3 kernel of the motion's symmetries (centre, four sides,
+    four corners), in few passes: the map padded by its edge cells (for a symmetric kernel, reading
+    a reflection of the map is the same as folding back the mass that leaves it), then the sums of
+    the side and of the corner neighbours."""
+    t = prob.dtype.type
+    centre, side, corner = t(kernel[1, 1]), t(kernel[0, 1]), t(kernel[0, 0])
+    w, h = prob.shape[-2:]
+    pad = np.empty((*prob.shape[:-2], w + 2, h + 2), dtype=prob.dtype)
+    pad[..., 1:-1, 1:-1] = prob
+    pad[..., 0, 1:-1] = prob[..., 0, :]
+    pad[..., -1, 1:-1] = prob[..., -1, :]
+    pad[..., :, 0] = pad[..., :, 1]
+    pad[..., :, -1] = pad[..., :, -2]
+    across = np.add(pad[..., :-2, :], pad[..., 2:, :])  # x - 1 and x + 1, every y of the padded map
+    out = np.add(across[..., :-2], across[..., 2:])  # the four corners
+    out *= corner
+    sides = across[..., 1:-1]  # (a view: across is not read again)
+    sides += pad[..., 1:-1, :-2]
+    sides += pad[..., 1:-1, 2:]
+    sides *= side
+    out += sides
+    np.multiply(prob, centre, out=sides)
+    out += sides
+    return out
+
+
 def reading_log_likelihood(increments: np.ndarray) -> np.ndarray:
     """The log-likelihood ratio of a UAV's readings, ``ln(P(z | target) / P(z | none))`` per cell:
     ``n1 ln(P_D/P_F) + n0 ln((1-P_D)/(1-P_F))`` for one reading per sensed cell, which is the paper's
@@ -273,24 +305,30 @@ def reading_log_likelihood(increments: np.ndarray) -> np.ndarray:
 
 
 def logit(prob: np.ndarray) -> np.ndarray:
+    """``ln(p / (1 - p))``, ``p`` kept in ``[P_FLOOR, 1 - P_FLOOR]``."""
     prob = np.clip(prob, P_FLOOR, 1.0 - P_FLOOR)
-    return np.log(prob) - np.log1p(-prob)
+    return np.log(prob / (1 - prob))
 
 
 def filter_step(log_odds: np.ndarray, evidence: np.ndarray, adjacency, kernel: np.ndarray, mode: str) -> np.ndarray:
     """One step of the Bayes filter: ``log_odds`` ``(..., m, W, H)`` of a target per cell (``m = n``
     for ``local``, 1 for ``team``), ``evidence`` ``(..., n, W, H)`` each UAV's reading
     log-likelihoods this step (``reading_log_likelihood``), ``adjacency`` (or a ``Neighbourhood``)
-    ``(..., n, n)``. Returns the new log-odds, clipped to ``+-Q_MAX``."""
-    predicted = logit(predict_probability(1.0 / (1.0 + np.exp(-log_odds)), kernel))
+    ``(..., n, n)``. Returns the new log-odds in ``log_odds``' dtype, clipped to ``+-Q_MAX``."""
+    dtype = log_odds.dtype
+    prob = np.exp(-log_odds)
+    prob += 1
+    np.reciprocal(prob, out=prob)  # the logistic function, in place
+    predicted = logit(predict_probability(prob, kernel))
+    evidence = np.asarray(evidence, dtype=dtype)
     if mode == "team":
         out = predicted + evidence.sum(axis=-3, keepdims=True)
     elif mode == "local":
         hood = _neighbourhood(adjacency)
         lead = hood.adjacency.shape[:-1]
         flat_e = evidence.reshape(*lead, -1)
-        pre_fusion = predicted.reshape(*lead, -1) + hood.adjacency.astype(np.float64) @ flat_e
-        out = (hood.weights @ pre_fusion).reshape(predicted.shape)
+        pre_fusion = predicted.reshape(*lead, -1) + hood.adjacency.astype(dtype) @ flat_e
+        out = (hood.weights.astype(dtype) @ pre_fusion).reshape(predicted.shape)
     else:
         raise ValueError(f"filter mode must be 'local' or 'team', got {mode!r}")
     return np.clip(out, -Q_MAX, Q_MAX, out=out)

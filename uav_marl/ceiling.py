@@ -29,6 +29,10 @@ CEILING_SEED_BASE = 200_000
 #: The paper's heuristics every method is paired with.
 PAPER_HEURISTICS = ("acmommt", "aco")
 RATES = (OBSERVATION_RATE, EXPLORATION_RATE)
+#: What each built-in reference knows (any other reference: "the truth").
+REFERENCE_READS = {"ref-bound": "the true targets, discs placed anew each step", "ref-truth": "the true targets",
+                   "ref-indisc": "targets in the discs, perfect detection, 10-step memory",
+                   "ref-indisc-m0": "targets in the discs now, perfect detection"}
 
 
 def default_methods(learned: Sequence[str]) -> list[str]:
@@ -43,7 +47,7 @@ def what_it_reads(method: str) -> str:
     """A few words on the knowledge a method decides from (the tables' second column)."""
     spec = registry.get(method)
     if spec.reference:
-        return "the truth (privileged)"
+        return f"PRIVILEGED: {REFERENCE_READS.get(method, 'the truth')}"
     overrides = spec.eval_overrides()
     belief = overrides.get("belief_filter", "none")
     if belief != "none" and (spec.defaults.get("belief") == "filter" or not spec.learned or
@@ -82,7 +86,7 @@ def _labelled(df):
 
 def training_table(rows, summary) -> list[str]:
     """Per method on the training scenario: reads, rates, headroom closed, paired differences."""
-    from uav_marl.report import markdown_table
+    from uav_marl.stats import markdown_table
 
     rows, s = _labelled(rows), _labelled(summary)
     by = {r.label: r for _, r in s.iterrows()}
@@ -95,7 +99,8 @@ def training_table(rows, summary) -> list[str]:
         r = by[lab]
         cells = [lab, what_it_reads(r.method), int(r.episodes)]
         for metric in RATES:
-            cells.append(f"{_fmt(r[f'{metric}_mean'])} [{_fmt(r[f'{metric}_ci_low'])}, {_fmt(r[f'{metric}_ci_high'])}]")
+            cells.append("-" if r[f"{metric}_mean"] != r[f"{metric}_mean"] else  # NaN: not defined (ref-bound)
+                         f"{_fmt(r[f'{metric}_mean'])} [{_fmt(r[f'{metric}_ci_low'])}, {_fmt(r[f'{metric}_ci_high'])}]")
         if bound is not None and floor is not None:
             span = bound[f"{OBSERVATION_RATE}_mean"] - floor[f"{OBSERVATION_RATE}_mean"]
             cells.append(_fmt((r[f"{OBSERVATION_RATE}_mean"] - floor[f"{OBSERVATION_RATE}_mean"]) / span, 2))
@@ -131,7 +136,7 @@ def fig7_verdicts(rows) -> list[dict]:
 def fig7_tables(rows, summary, focus: str = "planner-filter") -> list[str]:
     """Per Fig. 7 point: the bound, the references, ``focus`` and the paper's heuristics; then, per
     contender, at how many points it is at or above both paper heuristics on both rates."""
-    from uav_marl.report import markdown_table
+    from uav_marl.stats import markdown_table
 
     s = _labelled(summary)
     show = [lab for lab in ("ref-bound", "ref-truth", "ref-indisc", "ref-indisc-m0", focus, *PAPER_HEURISTICS)
@@ -185,6 +190,26 @@ def ceiling_tables(root: Path, focus: str = "planner-filter") -> list[str]:
         lines += fig7_tables(read_rows(root / "fig7" / "episodes.csv"), pd.read_csv(root / "fig7" / "summary.csv"),
                              focus)
         lines.append("")
+    return lines
+
+
+def ceiling_section(root: Path) -> list[str]:
+    """``results/README.md``'s section: the training scenario's table (``training_table``) and a
+    link to the whole of ``ceiling/tables.md``."""
+    import pandas as pd
+
+    from uav_marl.store import read_rows
+
+    lines = ["## Beyond the paper: the ceiling (privileged references and the per-step bound)", ""]
+    train = root / "ceiling" / "train"
+    if not (train / "summary.csv").exists():
+        return lines + ["Not run yet (`uav-marl experiment ceiling --out results/ceiling`).", ""]
+    lines += ["Training scenario, seeds no tuning has seen. References (`ref-*`) read the truth and are not "
+              "contenders; headroom closed = (method - random) / (ref-bound - random) on the observation rate; "
+              "differences against A-CMOMMT and ACO are paired by episode seed, mean [95% bootstrap interval].", ""]
+    lines += training_table(read_rows(train / "episodes.csv"), pd.read_csv(train / "summary.csv"))
+    lines += ["", "Fig. 7's twelve points with the references: [ceiling/tables.md](ceiling/tables.md), "
+              "![Fig. 7 with the references](ceiling/fig7/fig7.png)", ""]
     return lines
 
 

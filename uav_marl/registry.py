@@ -257,14 +257,20 @@ for _name, _controller, _params, _text in _HEURISTICS:
              sampler=f"tuning.samplers:sample_{_name}_params", description=_text)
 
 # Beyond the paper (issue 31): the heuristics on a Bayes filter of the same readings
-# (``ScenarioConfig.belief_filter``, ``uav_marl.belief.filter_step``), each UAV's own (``local``),
-# with the best trial of their tuning studies (``uav-marl tune --metric sum --scenario train --uavs 5
-# --episodes 8``, 30 trials each, ``results/tuning/<method>__train__sum``; ``results/ceiling/README.md``).
+# (``ScenarioConfig.belief_filter``, ``uav_marl.belief.filter_step``), each UAV's own (``local``).
+# acmommt-filter and aco-filter: the best trial of their studies (``uav-marl tune --metric sum
+# --scenario train --uavs 5 --episodes 8``, 30 trials, ``results/tuning/<method>__train__sum``).
+# planner-filter: trial 9 of the two-objective study ``planner-filter__train__pareto`` (40 trials, same
+# episodes), the Pareto trial with the most exploration among those observing at least 0.12 above
+# the better of A-CMOMMT and ACO on the same episodes (a rule fixed before the study ran;
+# ``results/ceiling/README.md``).
 _FILTER = {"belief_filter": "local"}
 TUNED_PLANNER = {
-    "gamma": 0.319349550431399,
-    "w_future": 1.4386135362652461,
-    "w_explore": 0.4831908244465214,
+    "gamma": 0.7990709154214826,
+    "w_future": 0.0858393589001325,
+    "w_explore": 0.5973663501663988,
+    "w_finish": 4.137497391627393,
+    "finish_power": 2.779466810608996,
 }
 TUNED_ACO_FILTER = {
     "rho": 0.7044189656753846,

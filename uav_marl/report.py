@@ -19,6 +19,7 @@ import numpy as np
 
 from uav_marl import registry
 from uav_marl.paths import results_dir
+from uav_marl.stats import markdown_table
 
 #: ``docs/model.md``'s "Results the paper reports": Fig. 4's end values, Table 4.
 PAPER_FIG4 = {
@@ -47,9 +48,6 @@ def _fmt(v: float, digits: int = 3) -> str:
     return "-" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
 
 
-def markdown_table(rows: list[list], header: list[str]) -> list[str]:
-    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + [
-        "| " + " | ".join(str(v) for v in row) + " |" for row in rows]
 
 
 def _ci(row, metric: str, digits: int = 3) -> str:
@@ -349,6 +347,13 @@ def fig5_section(root: Path) -> list[str]:
     return lines
 
 
+def ceiling_part(root: Path) -> list[str]:
+    """Beyond the paper: every method beside the references (``uav_marl.ceiling``)."""
+    from uav_marl.ceiling import ceiling_section
+
+    return ceiling_section(root) + _details(root, "ceiling/README.md")
+
+
 def write_report(root: Path | None = None) -> Path:
     from uav_marl.evaluation import write_atomic
 
@@ -358,7 +363,7 @@ def write_report(root: Path | None = None) -> Path:
              "Verdicts: a number of the paper is **reproduced** when it lies inside our 95% interval and "
              "**differs** otherwise; a qualitative claim is checked on our means as stated beside it; **not "
              "comparable** where the paper gives no number.", ""]
-    for section in (fig4_section, fig5_section, fig6_section, fig7_section):
+    for section in (fig4_section, fig5_section, fig6_section, fig7_section, ceiling_part):
         lines += section(root)
     path = root / "README.md"
     write_atomic(path, "\n".join(lines) + "\n")

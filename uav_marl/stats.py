@@ -100,5 +100,11 @@ def summarize(df, metrics: Iterable[str] = METRICS):
     return pd.DataFrame(out)
 
 
+def markdown_table(rows: list[list], header: list[str]) -> list[str]:
+    """A Markdown table (lines) of ``rows`` under ``header``."""
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + [
+        "| " + " | ".join(str(v) for v in row) + " |" for row in rows]
+
+
 def write_summary(df, path: str | Path) -> None:
     write_atomic(path, summarize(df).to_csv(index=False, float_format="%.6g", lineterminator="\n"))

@@ -198,7 +198,7 @@ class World:
         if c.belief_filter != "none":  # beyond the paper: a Bayes filter of the same readings
             m = n if c.belief_filter == "local" else 1
             prior = float(belief.logit(np.array(min(c.n_targets / c.n_cells, 0.5))))
-            self.filter_log_odds = np.full((b, m, *self.shape), prior)
+            self.filter_log_odds = np.full((b, m, *self.shape), prior, dtype=belief.FILTER_DTYPE)
 
     def _neighbours(self) -> np.ndarray:
         """``N_i,t`` as a bool adjacency ``(B, n, n)`` with a true diagonal (``R_c = 0``: only it)."""
@@ -409,13 +409,15 @@ class World:
         """``(B, n, W, H)``: every UAV's target-probability map ``P_i``."""
         return belief.probability_from_log_odds(self.log_odds)
 
-    def filtered_probability(self) -> np.ndarray | None:
-        """``(B, n, W, H)``: every UAV's filtered belief, the probability of a target per cell (the
-        ``team`` belief is one map all UAVs share); ``None`` without ``belief_filter``."""
+    def filtered_probability(self, b: int | None = None) -> np.ndarray | None:
+        """``(B, n, W, H)`` (copy ``b`` only: ``(n, W, H)``): every UAV's filtered belief, the
+        probability of a target per cell, float32 (the ``team`` belief is one map all UAVs share,
+        a read-only view); ``None`` without ``belief_filter``."""
         if self.config.belief_filter == "none":
             return None
-        prob = 1.0 / (1.0 + np.exp(-self.filter_log_odds))
-        return np.broadcast_to(prob, (self.batch, self.config.n_uavs, *self.shape))
+        log_odds = self.filter_log_odds if b is None else self.filter_log_odds[b]
+        prob = 1.0 / (1.0 + np.exp(-log_odds))
+        return np.broadcast_to(prob, (*log_odds.shape[:-3], self.config.n_uavs, *self.shape))
 
     def replicate(self, b: int, k: int) -> World:
         """A new world of ``k`` copies of copy ``b`` now: its state and its random streams (each
@@ -469,7 +471,7 @@ class World:
             action_masks=self.masks[b].copy(), own_cells=self.uav_positions[b].copy(),
             neighbours=self.adjacency[b].copy(), probability=belief.probability_from_log_odds(self.log_odds[b]),
             search_status=self.search_status[b].copy(), uav_locations=self.uav_locations[b].copy(),
-            filtered=None if self.config.belief_filter == "none" else self.filtered_probability()[b].copy(),
+            filtered=None if self.config.belief_filter == "none" else self.filtered_probability(b).copy(),
         )
 
     def metrics(self, b: int) -> dict:
@@ -535,8 +537,7 @@ class WorldCopy:
         return belief.probability_from_log_odds(self.log_odds)
 
     def filtered_probability(self) -> np.ndarray | None:
-        prob = self.parent.filtered_probability()
-        return None if prob is None else prob[self.index]
+        return self.parent.filtered_probability(self.index)
 
     def knowledge(self, observations: np.ndarray | None = None) -> TeamKnowledge:
         return self.parent.knowledge(self.index, observations)
