@@ -69,11 +69,14 @@ class Controller:
         which = getattr(self.params, "belief", "paper")  # a controller that reads the filtered belief
         if which != "paper":
             observation = dataclasses.replace(observation, probability=observation.belief(which))
-        actions = check_team_actions(self.act(observation, deterministic), observation.n_uavs,
-                                     f"{self.name}.act() output")
-        # Never an unavailable action: fall back to stay (always available).
-        ok = observation.action_masks[np.arange(len(actions)), actions].astype(bool)
-        return np.where(ok, actions, 0), state
+        return self.safe_actions(self.act(observation, deterministic), observation.action_masks), state
+
+    def safe_actions(self, actions, masks: np.ndarray) -> np.ndarray:
+        """``act``'s answer checked (one whole number in 0..8 per UAV, else a ``ValueError`` naming
+        the controller), an unavailable action replaced by stay (always available)."""
+        actions = check_team_actions(actions, len(masks), f"{self.name}.act() output")
+        ok = masks[np.arange(len(actions)), actions].astype(bool)
+        return np.where(ok, actions, 0)
 
     def act(self, knowledge: TeamKnowledge, deterministic: bool) -> np.ndarray:
         raise NotImplementedError

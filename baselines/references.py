@@ -4,7 +4,7 @@ A reference reads the simulator's ground truth, which no heuristic or learned me
 rollout (``uav_marl.rollout``) hands a predictor whose class says ``privileged = True`` the episode's
 ``WorldCopy`` instead of the team's ``TeamKnowledge``, and only methods of the registry's kind
 ``reference`` may be such a class (``uav_marl.registry``). References are never teachers
-(``TrainParams.teacher`` takes heuristics only). Three of them:
+(``TrainParams.teacher`` takes heuristics only). Four of them:
 
 - ``ref-truth``: the max-coverage planner (``baselines.planner``) on the true targets (each one's
   next-cell distribution from its exact position), all UAVs coordinated, staleness from the global
@@ -24,35 +24,21 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from baselines.base import NoParams, check_params
+from baselines.base import Controller
 from baselines.planner import PlannerParams, next_step_mass, plan_moves
 from uav_marl.belief import motion_kernel, predict_probability
-from uav_marl.config import ScenarioConfig
 from uav_marl.grid import disc_offsets
 from uav_marl.metrics import DIAGNOSTICS, EXPLORATION_RATE, OBSERVATION_RATE, OBSERVATION_RATE_STD, RETURNS
 from uav_marl.world import WorldCopy
 
 
-class Reference:
+class Reference(Controller):
     """Base class of the privileged references: ``predict(world_copy)`` answers one action per UAV
-    (SB3's signature, the truth as its observation); ``after_step`` and ``result`` let a reference
-    keep its own per-episode account (``ref-bound``)."""
+    (SB3's signature, the truth as its observation; ``act(world, deterministic)``); ``after_step``
+    and ``result`` let a reference keep its own per-episode account (``ref-bound``)."""
 
     privileged: ClassVar[bool] = True
     name: ClassVar[str] = "reference"
-    Params: ClassVar[type] = NoParams
-
-    def __init__(self, params: dict[str, Any] | Any | None = None):
-        if params is None or isinstance(params, dict):
-            self.params = check_params(self.Params, params, self.name)
-        else:
-            self.params = params
-        self.rng = np.random.default_rng(0)
-        self.config: ScenarioConfig | None = None
-
-    def reset(self, config: ScenarioConfig, seed=None) -> None:
-        self.config = config
-        self.rng = np.random.default_rng(seed)
 
     def predict(self, observation: WorldCopy, state=None, episode_start=None, deterministic: bool = False):
         if not isinstance(observation, WorldCopy):
@@ -60,10 +46,7 @@ class Reference:
                             f"(the rollout hands it), got {type(observation).__name__}")
         if self.config is None or observation.config != self.config:
             self.reset(observation.config)
-        return self.act(observation), state
-
-    def act(self, world: WorldCopy) -> np.ndarray:
-        raise NotImplementedError
+        return self.safe_actions(self.act(observation, deterministic), observation.masks), state
 
     def after_step(self, world: WorldCopy) -> None:
         """Called by the rollout after every step with the episode's copy."""
@@ -116,7 +99,7 @@ class _TeamPlanner(Reference):
     def mass(self, world: WorldCopy) -> np.ndarray:
         raise NotImplementedError
 
-    def act(self, world: WorldCopy) -> np.ndarray:
+    def act(self, world: WorldCopy, deterministic: bool = True) -> np.ndarray:
         c, n = world.config, world.config.n_uavs
         mass = np.broadcast_to(self.mass(world), (n, c.width, c.height))
         staleness = np.broadcast_to((world.t + 1 - world.coverage) / float(world.t + 1), mass.shape)
@@ -273,7 +256,7 @@ class CoverageBound(Reference):
         self.start: np.ndarray | None = None
         self.held = 0
 
-    def act(self, world: WorldCopy) -> np.ndarray:
+    def act(self, world: WorldCopy, deterministic: bool = True) -> np.ndarray:
         if self.start is None or world.t == 0:
             self.start, self.held = world.uav_positions.copy(), 0
         return np.zeros(world.config.n_uavs, dtype=np.int64)

@@ -301,6 +301,9 @@ def _tune(args) -> None:
         raise UsageError(f"method {args.method!r} has no Optuna sampler; register it with "
                          "sampler='package.module:function' to tune it")
     name = args.study_name or f"{args.method}__{args.scenario}__{'pareto' if args.pareto else args.metric}"
+    if not name or name in (".", "..") or any(c in name for c in "/\\") or name.startswith("."):
+        raise UsageError(f"--study-name names a folder under {DEFAULT_DIR}: no path separators, no leading '.', "
+                         f"got {name!r}")
     url = resolve_storage_url(args.storage)
     storage = open_storage(url, args.heartbeat)  # fails here, before any trial, if it cannot open
     study = create_study(storage, name, args.pareto)

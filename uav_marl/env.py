@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -92,6 +93,8 @@ class UavSearchTrackEnv(ParallelEnv):
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
+            if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"reset seed must be a non-negative integer or None, got {seed!r}")
             self._seed_rng = np.random.default_rng(seed)
         elif self._seed_rng is None:
             self._seed_rng = np.random.default_rng()
@@ -239,7 +242,9 @@ class UavSearchTrackEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ rendering
     def render(self):
-        if self.render_mode is None:
+        if self.render_mode is None:  # as Gymnasium's envs do: a warning, no frame
+            gymnasium.logger.warn("render() called without a render_mode; make the env with "
+                                  "render_mode='rgb_array' (or 'human') to get frames")
             return None
         self._require_reset("render")
         from uav_marl.render import Renderer

@@ -467,7 +467,7 @@ def load_plugins(names: str | None = None, strict: bool = True) -> list[str]:
             sys.path.append(cwd)
         try:
             importlib.import_module(module)
-        except Exception as exc:  # not found, the plugin's own error, a name already registered
+        except (Exception, SystemExit) as exc:  # not found, the plugin's own error (or exit), a name taken
             if strict:
                 raise PluginError(_plugin_failure(module, exc)) from exc
             errors.append(_plugin_failure(module, exc))
