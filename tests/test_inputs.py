@@ -43,3 +43,10 @@ def test_a_plugin_that_exits_is_one_line(tmp_path, monkeypatch):
     assert errors == ["UAV_MARL_PLUGINS module 'exiting_plugin' failed to load: SystemExit: 3"]
     with pytest.raises(registry.PluginError, match="SystemExit"):
         registry.load_plugins("exiting_plugin")
+
+
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="a CUDA device is there")
+def test_train_on_a_missing_device_is_refused_before_anything_is_written(tmp_path, capsys):
+    assert main(["train", "--algo", "ippo", "--timesteps", "16", "--device", "cuda", "--out", str(tmp_path / "r")]) == 2
+    assert "no CUDA device" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

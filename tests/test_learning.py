@@ -193,6 +193,7 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
     meta = json.loads((run / "run.json").read_text())
     assert meta["timesteps_env"] == 40 and meta["timesteps_agent"] == 40 * 5
     assert meta["eval_modes"] == ["argmax", "sample", "spread"]
+    assert meta["device"] == "cpu"  # the device the run trained on
     import pandas as pd
 
     curve = pd.read_csv(run / "learning_curve.csv")

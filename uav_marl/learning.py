@@ -140,6 +140,9 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         except ImportError:
             raise UsageError("--tensorboard needs the tensorboard package: pip install -e '.[tensorboard]'") from None
     params = check_train_params(spec.algo, spec.params)
+    from uav_marl.predictors import resolve_device
+
+    resolve_device(spec.device)  # a device that is not there is refused here, before anything is written
     if params.improve_episodes and registry.get(spec.algo).recurrent:
         raise UsageError(f"{spec.algo}: improve_episodes > 0 (the fitted-critic step) needs a feed-forward policy; "
                          f"{spec.algo} is recurrent")
@@ -192,7 +195,7 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
             # SB3 collects whole rollouts: the run takes the budget up to the next rollout.
             "timesteps_env_run": -(-spec.timesteps // per_rollout) * per_rollout,
             "eval_modes": list(spec.eval_modes), **{name: getattr(spec, name) for name in CADENCE_DEFAULTS},
-            "init_from": spec.init_from, "keep_checkpoints": spec.keep_checkpoints,
+            "init_from": spec.init_from, "keep_checkpoints": spec.keep_checkpoints, "device": str(model.device),
             "config": config.to_dict(), "params": dataclasses.asdict(params),
             "command_line": command_line or shlex.join(sys.argv), "versions": _versions(),
         }
