@@ -430,6 +430,16 @@ register("mappo-fpi-aco", variant_of="mappo-dagger-aco", defaults={**DAGGER, "im
          description="mappo-dagger-aco, then one soft policy-iteration step on a critic fitted on branched "
                      "worlds, merged exactly into a policy of twice the width (beyond the paper)")
 
+# Beyond the paper (issue 35): the student sees what its teacher sees. mappo-tuned's network cloned
+# on planner-filter's demonstrations, observing the window of its own filtered belief beside the
+# paper's channels and the clock (the teacher's staleness weight grows with it), an 11x11 window;
+# no RL. 3 shipped seeds; on the ceiling seeds 0.729 / 0.945 against its teacher's 0.737 / 0.949
+# (``results/ceiling/README.md``).
+register("mappo-bc-planner", variant_of="mappo-bc-aco", defaults={"teacher": "planner-filter", "bc_episodes": 320},
+         overrides={"belief_filter": "local", "obs_filter": True, "obs_clock": True, "obs_size": 11},
+         description="mappo-tuned's policy cloned on planner-filter's demonstrations, observing the filtered "
+                     "belief and the clock, no RL (beyond the paper)")
+
 
 class PluginError(ImportError):
     """A module named in ``UAV_MARL_PLUGINS`` could not be loaded."""
