@@ -184,6 +184,8 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
     # its SB3 zip here) is kept in improve/ (tests/test_improve.py checks the step)
     improves = bool(registry.get(algo).defaults.get("improve_episodes"))
     params = {**TINY, "improve_episodes": 2} if improves else dict(TINY)
+    if registry.get(algo).defaults.get("teacher"):  # a few demonstrations are enough to exercise the cloning
+        params["bc_episodes"] = 16
     spec = RunSpec(algo, "train", seed=1, timesteps=40, out=str(tmp_path), params=params,
                    eval_every=20, eval_episodes=1, final_eval_episodes=1, checkpoint_every=20,
                    overrides=dict(max_steps=10))
