@@ -208,8 +208,6 @@ def probability_from_log_odds(log_odds: np.ndarray) -> np.ndarray:
 # the prediction (a convex combination, so no reading is counted twice by the averaging); ``team``
 # adds every UAV's readings to one belief all UAVs share. ``docs/model.md``, "Beyond the paper".
 
-#: The filter beliefs a scenario can keep beside the paper's maps (``ScenarioConfig.belief_filter``).
-FILTER_BELIEFS = ("none", "local", "team")
 #: The filter's arrays are float32 (its cost per step is memory-bound; ``benchmarks/bench_filter.py``).
 FILTER_DTYPE = np.float32
 #: Probabilities are kept in ``[P_FLOOR, 1 - P_FLOOR]`` between the predict and the update (the

@@ -22,7 +22,7 @@ EXPLORATION_REWARDS = ("difference", "refresh", "coverage")
 #: Fields that shape what a UAV observes: the only ones of a method's training variant that also
 #: apply when it is evaluated (its network is built for them); the world is the scenario's.
 OBSERVATION_FIELDS = ("obs_size", "obs_summary", "obs_clock", "belief_filter", "obs_filter")
-#: The beliefs a world can keep beside the paper's maps (``uav_marl.belief.FILTER_BELIEFS``).
+#: The beliefs a world can keep beside the paper's maps (``uav_marl.belief.filter_step``).
 BELIEF_FILTERS = ("none", "local", "team")
 REAL_FIELDS = ("p_detect", "p_false_alarm", "sensing_radius", "comm_radius", "decay", "w_track", "w_explore",
                "w_overlap", "target_speed")

@@ -154,10 +154,13 @@ class MethodSpec:
             raise ValueError(f"{self.name} is a learned method: load its policy with "
                              "uav_marl.predictors.load_policy")
         cls = resolve(self.predictor)
-        if bool(getattr(cls, "privileged", False)) != (self.kind == "reference"):
-            raise ValueError(f"method {self.name!r} is registered as a {self.kind} but its class "
-                             f"{getattr(cls, '__name__', cls)} is {'' if self.kind == 'reference' else 'not '}"
-                             "expected to read the truth: only kind 'reference' may name a privileged class")
+        privileged, name = bool(getattr(cls, "privileged", False)), getattr(cls, "__name__", cls)
+        if privileged and self.kind != "reference":
+            raise ValueError(f"method {self.name!r} is a {self.kind} but its class {name} is privileged (reads the "
+                             "truth): only kind 'reference' may name a privileged class")
+        if self.kind == "reference" and not privileged:
+            raise ValueError(f"method {self.name!r} is a reference but its class {name} is not privileged: a "
+                             "reference's class says privileged = True (baselines.references.Reference)")
         return cls(self.make_params(params))
 
     @property
