@@ -25,7 +25,7 @@ What the client needs (``MaskFix`` below, a small PettingZoo wrapper):
 given), in training and in a final evaluation with ``IPPO.test``; the count must be 0. Prints the
 mean reward per UAV step of each iteration's rollout.
 
-    pip install agilerl peft
+    pip install agilerl==2.58.0 peft
     python examples/agilerl_recipe.py --iterations 5
 """
 

@@ -19,7 +19,7 @@ A callback prints the mean reward per UAV step of each iteration's batch and cou
 (masked) actions chosen in the collected batches and in the evaluation rollouts, which must be 0.
 Experiment files (CSV/JSON) go to a temporary folder.
 
-    pip install benchmarl
+    pip install benchmarl==1.5.2 torchvision==0.28.0   # unpinned, torchvision moves torch to 2.14.1
     python examples/benchmarl_recipe.py --iterations 5
 """
 

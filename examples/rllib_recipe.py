@@ -17,7 +17,7 @@ Prints the mean reward per UAV step of each iteration's episodes and the number 
 (masked) actions the policy chose in its rollouts (counted from the sampled episodes in an
 ``on_sample_end`` callback), which must be 0.
 
-    pip install "ray[rllib]"
+    pip install "ray[rllib]==2.61.0"
     python examples/rllib_recipe.py --iterations 5
 """
 

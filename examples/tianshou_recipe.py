@@ -21,7 +21,7 @@ What the client needs:
 Prints the mean reward per UAV step of each iteration's finished episodes and the number of
 off-grid (masked) actions the policy chose in its rollouts, which must be 0.
 
-    pip install tianshou
+    pip install tianshou==2.1.0
     python examples/tianshou_recipe.py --iterations 5
 """
 

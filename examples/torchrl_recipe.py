@@ -6,7 +6,7 @@ Needs ``mask_in_observation=True``: the wrapper lifts ``action_mask`` out of the
 into the agent group, where ``MaskedCategorical`` reads it. Prints the mean reward per iteration
 and the number of off-grid (masked) actions chosen, which must be 0.
 
-    pip install torchrl
+    pip install torchrl==0.15.0 tensordict==0.15.7
     python examples/torchrl_recipe.py --iterations 3
 """
 

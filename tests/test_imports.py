@@ -16,7 +16,7 @@ LAYERS = {
     "uav_marl.belief": 3, "uav_marl.rewards": 3, "uav_marl.metrics": 3,
     "uav_marl.grid": 3.5, "uav_marl.world": 4,
     "uav_marl.render": 5,
-    "uav_marl.env": 6, "uav_marl.uav_search_track_v0": 6.5,
+    "uav_marl.env": 6, "uav_marl.wrappers": 6.2, "uav_marl.uav_search_track_v0": 6.5,
     "uav_marl": 7,  # the package: re-exports config, belief, env
     "uav_marl.rollout": 8, "uav_marl.vec_env": 8, "uav_marl.policies": 8, "uav_marl.predictors": 8.2,
     "baselines.base": 8, "baselines.perception": 8.5, "baselines.acmommt": 9, "baselines.aco": 9.5,

@@ -2,10 +2,17 @@
 copy 0 (``env.world`` is that copy, a ``WorldCopy``).
 
 ``parallel_env`` is the native form; ``env`` is the AEC form through PettingZoo's conversion.
+
+``uav_marl.env`` names both this module and, as the package's entry point, the function ``env``:
+the module is callable, ``uav_marl.env("train")`` is ``uav_marl.env.env("train")``, and
+``import uav_marl.env as E`` gives the module (``E.UavSearchTrackEnv``, ``E.parallel_env``) for
+patching and subclassing.
 """
 
 from __future__ import annotations
 
+import sys
+import types
 from typing import Any
 
 import gymnasium
@@ -280,3 +287,13 @@ def raw_env(config: ScenarioConfig | str | None = None, render_mode: str | None 
 def env(config: ScenarioConfig | str | None = None, render_mode: str | None = None, **overrides):
     """The AEC form of ``parallel_env`` (PettingZoo's ``parallel_to_aec``, order enforced)."""
     return parallel_to_aec(parallel_env(config, render_mode=render_mode, **overrides))
+
+
+class _CallableModule(types.ModuleType):
+    """This module's type: calling it calls ``env`` (see the module docstring)."""
+
+    def __call__(self, config: ScenarioConfig | str | None = None, render_mode: str | None = None, **overrides):
+        return env(config, render_mode=render_mode, **overrides)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -132,10 +132,44 @@ def make_vec_env(config: ScenarioConfig, n_copies: int, include_state: bool = Fa
     return UavVecEnv(concat, n_agents=config.n_uavs, finite_horizon=config.obs_clock)
 
 
+def sb3_vec_env(env, n_copies: int = 1, finite_horizon: bool = False) -> UavVecEnv:
+    """A PettingZoo parallel env of this suite (as made by ``parallel_env``, with SuperSuit's
+    wrappers on it or not) as an SB3 ``VecEnv``, one slot per agent and ``n_copies`` copies: the
+    route for SB3 users. It is ``UavVecEnv`` over SuperSuit's ``pettingzoo_env_to_vec_env_v1`` and
+    ``concat_vec_envs_v1``, so ``seed``, ``TimeLimit.truncated``, ``has_attr`` / ``env_method`` /
+    ``action_masks`` answer as sb3-contrib's ``MaskablePPO`` needs (SuperSuit's own SB3 wrapper
+    answers none of them). ``env`` may also be a vec env SuperSuit already built with ``num_cpus=0``
+    (``concat_vec_envs_v1(..., base_class="gymnasium")`` or ``"stable_baselines3"``), which is then
+    wrapped as it is. ``finite_horizon=True``: the time limit ends the task (no bootstrap past it).
+    Off-grid moves are masked only by an algorithm that reads ``action_masks()`` (``MaskablePPO``);
+    plain ``PPO`` never sees the mask."""
+    import supersuit as ss
+    from supersuit.vector import ConcatVecEnv, MarkovVectorEnv, ProcConcatVec
+    from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
+
+    if isinstance(env, SB3VecEnvWrapper):
+        env = env.venv
+    if isinstance(env, ParallelEnv):
+        if isinstance(n_copies, bool) or not isinstance(n_copies, (int, np.integer)) or n_copies < 1:
+            raise ValueError(f"n_copies must be a positive integer, got {n_copies!r}")
+        n_agents = len(env.possible_agents)
+        env = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), int(n_copies), num_cpus=0,
+                                    base_class="gymnasium")
+    elif isinstance(env, ProcConcatVec):
+        raise TypeError("sb3_vec_env: a vec env made with num_cpus > 0 returns its infos nested by process "
+                        "(docs/baselines.md); build it with num_cpus=0, or pass the PettingZoo env")
+    elif isinstance(env, (ConcatVecEnv, MarkovVectorEnv)):
+        n_agents = None
+    else:
+        raise TypeError("sb3_vec_env takes a PettingZoo ParallelEnv (parallel_env(...)) or a vec env made by "
+                        f"SuperSuit's concat_vec_envs_v1, got {type(env).__name__}")
+    return UavVecEnv(env, n_agents=n_agents, finite_horizon=finite_horizon)
+
+
 class UavVecEnv(VecEnv):
     """SB3 ``VecEnv`` over SuperSuit's ``ConcatVecEnv`` (see the module docstring)."""
 
-    def __init__(self, venv, n_agents: int, finite_horizon: bool = False):
+    def __init__(self, venv, n_agents: int | None = None, finite_horizon: bool = False):
         self.venv = venv
         self.n_agents = n_agents
         #: The time limit ends the task (no ``TimeLimit.truncated``, so no bootstrap past it).
