@@ -1,4 +1,4 @@
-"""Bad input answered in one line: seeds, render modes, study names, plugins that exit."""
+"""Bad input answered in one line: seeds, render modes, study names, plugins that exit, damaged files."""
 
 import sys
 import warnings
@@ -50,3 +50,87 @@ def test_train_on_a_missing_device_is_refused_before_anything_is_written(tmp_pat
     assert main(["train", "--algo", "ippo", "--timesteps", "16", "--device", "cuda", "--out", str(tmp_path / "r")]) == 2
     assert "no CUDA device" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("damage", ["random", "truncated", "a pickle"])
+def test_damaged_weights_with_a_matching_hash_are_one_line_and_never_advise_unpickling(tmp_path, damage, capsys):
+    import fractions
+    import hashlib
+    import io
+    import json
+    import shutil
+
+    import numpy as np
+    import torch
+
+    from uav_marl.paths import models_dir
+    from uav_marl.predictors import load_policy
+
+    def torch_saved(obj):  # a torch file holding an object other than tensors (weights_only refuses it)
+        buf = io.BytesIO()
+        torch.save(obj, buf)
+        return buf.getvalue()
+
+    for suffix in (".json", ".pt"):
+        shutil.copy(models_dir() / "ippo" / f"seed_0{suffix}", tmp_path / f"seed_0{suffix}")
+    pt, js = tmp_path / "seed_0.pt", tmp_path / "seed_0.json"
+    data = {"random": np.random.default_rng(0).bytes(4096), "truncated": pt.read_bytes()[:3000],
+            "a pickle": torch_saved({"weights": fractions.Fraction(1, 3)})}[damage]
+    pt.write_bytes(data)
+    info = json.loads(js.read_text())
+    js.write_text(json.dumps({**info, "sha256": hashlib.sha256(data).hexdigest()}))
+    with pytest.raises(ValueError) as caught:
+        load_policy(pt, expect_method="ippo")
+    message = str(caught.value)
+    assert str(pt) in message and "\n" not in message and "weights_only" not in message
+    assert main(["evaluate", "--method", "ippo", "--model", str(pt), "--episodes", "1", "--uavs", "2",
+                 "--out", str(tmp_path / "e.csv")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert str(pt) in err and "weights_only" not in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "e.csv").exists()
+
+
+def test_a_damaged_normaliser_is_named_not_its_intact_model(tmp_path, capsys):
+    from uav_marl.learning import train
+    from uav_marl.runs import RunSpec
+
+    tiny = {"n_envs": 2, "n_steps": 8, "batch_size": 16, "n_epochs": 1, "features_dim": 16, "channels": 4,
+            "hidden": 8}
+    base = dict(algo="ippo", scenario="train", seed=0, out=str(tmp_path), params=tiny, eval_every=16,
+                eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=10))
+    train(RunSpec(timesteps=32, **base), progress=False)
+    run = tmp_path / "train__ippo__0"
+    (run / "model.zip").unlink()
+    (run / "final_eval.json").unlink()
+    norms = sorted((run / "checkpoints").glob("vecnormalize_*.pkl"))
+    norms[-1].write_bytes(b"\x80\x04" + b"\xff" * 64)  # a damaged pickle beside an intact model zip
+    train(RunSpec(timesteps=32, **base), resume=True, progress=False)
+    err = capsys.readouterr().err
+    assert f"normaliser {norms[-1].name} does not load" in err
+    assert "model_" not in err.split("does not load")[0].splitlines()[-1]
+
+
+def test_an_output_that_cannot_be_synced_is_refused_before_any_episode(tmp_path, monkeypatch, capsys):
+    import errno
+    import os
+
+    from uav_marl import store
+
+    link = tmp_path / "null.csv"
+    link.symlink_to("/dev/null")
+    args = ["evaluate", "--method", "random", "--episodes", "2", "--uavs", "2", "--out"]
+    assert main([*args, str(link)]) == 2
+    err = capsys.readouterr().err
+    assert str(link) in err and "not a regular file" in err and len(err.strip().splitlines()) == 1
+    ran = []
+    monkeypatch.setattr(store, "read_rows", lambda *a, **k: ran.append(1))  # never reached
+
+    def no_sync(fd):
+        raise OSError(errno.EINVAL, os.strerror(errno.EINVAL))
+
+    monkeypatch.setattr(store.os, "fsync", no_sync)
+    out = tmp_path / "e.csv"
+    assert main([*args, str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"cannot write {out}: Invalid argument" in err and not ran
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["null.csv"]  # no header-only file, no lock left

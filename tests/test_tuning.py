@@ -72,27 +72,33 @@ def test_killed_worker_is_completed_by_a_rerun(tmp_path):
     args = ["--method", "aco", "--trials", "6", "--storage", url, "--study-name", "k", "--heartbeat", "1",
             "--scenario", "train", "--uavs", "3", "--episodes", "8"]
     proc = tune(tmp_path, *args, wait=False)
-    # The first line is printed once the study exists; only then open a second connection (two
-    # processes creating the schema at once would race). A short lock timeout: a frozen worker may
-    # hold SQLite's lock, and then we thaw it and look again.
-    assert proc.stdout.readline().startswith("study k on sqlite:///")
-    poll = optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 0.5}})
-    deadline = time.time() + 120
-    while time.time() < deadline and proc.poll() is None:
-        time.sleep(0.1)
-        os.kill(proc.pid, signal.SIGSTOP)  # frozen: the trial states cannot change under us
-        try:
-            study = optuna.load_study(study_name="k", storage=poll)
-        except Exception:  # locked by the frozen worker
+    try:
+        # The first line is printed once the study exists; only then open a second connection (two
+        # processes creating the schema at once would race). A short lock timeout: a frozen worker
+        # may hold SQLite's lock (on opening the study or reading its trials), and then we thaw it
+        # and look again.
+        assert proc.stdout.readline().startswith("study k on sqlite:///")
+        poll = optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 0.5}})
+        deadline = time.time() + 300  # a busy machine: the 6 trials take minutes, not seconds
+        while time.time() < deadline and proc.poll() is None:
+            time.sleep(0.1)
+            os.kill(proc.pid, signal.SIGSTOP)  # frozen: the trial states cannot change under us
+            try:
+                study = optuna.load_study(study_name="k", storage=poll)
+                states = [t.state for t in study.trials]
+            except Exception:  # locked by the frozen worker
+                os.kill(proc.pid, signal.SIGCONT)
+                continue
+            if len(finished(study)) >= 2 and optuna.trial.TrialState.RUNNING in states:
+                break
             os.kill(proc.pid, signal.SIGCONT)
-            continue
-        states = [t.state for t in study.trials]
-        if len(finished(study)) >= 2 and optuna.trial.TrialState.RUNNING in states:
-            break
-        os.kill(proc.pid, signal.SIGCONT)
-    assert proc.poll() is None, proc.stderr.read()
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+        assert proc.poll() is None, proc.stderr.read()
+    finally:  # never leave the worker stopped or running, whatever failed above
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
     study = load(url, "k")
     assert any(t.state == optuna.trial.TrialState.RUNNING for t in study.trials), "killed mid-trial"
     r = tune(tmp_path, *args)

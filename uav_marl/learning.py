@@ -89,6 +89,8 @@ def _load_checkpoint(run_dir: Path, algo: str, venv, normalize: bool, device: st
 
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from uav_marl.predictors import load_error
+
     def normaliser(path):
         if venv is not None:
             return VecNormalize.load(path, venv.venv)
@@ -103,10 +105,15 @@ def _load_checkpoint(run_dir: Path, algo: str, venv, normalize: bool, device: st
             continue
         try:
             env = normaliser(norm) if normalize else venv
+        except Exception as exc:  # a truncated or corrupted pickle (any error, MemoryError included)
+            print(f"{run_dir.name}: normaliser {norm.name} does not load ({load_error(exc)}); "
+                  "falling back to an earlier checkpoint", file=sys.stderr)
+            continue
+        try:
             model = registry.get(algo).algorithm_class().load(path, env=env if venv is not None else None,
                                                               device=device)
         except Exception as exc:  # a truncated or corrupted file
-            print(f"{run_dir.name}: checkpoint {path.name} does not load ({type(exc).__name__}); "
+            print(f"{run_dir.name}: checkpoint {path.name} does not load ({load_error(exc)}); "
                   "falling back to an earlier one", file=sys.stderr)
             continue
         return model, steps, env

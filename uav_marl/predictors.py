@@ -122,6 +122,17 @@ def export_policy(policy, path, meta: dict) -> tuple[Any, Any]:
     return pt, js
 
 
+def load_error(exc: BaseException) -> str:
+    """A file that did not load, in one line: the exception's type and first line. Torch's advice to
+    retry with ``weights_only=False`` is never repeated: that unpickles arbitrary code, unsafe for a
+    file that is damaged or not trusted."""
+    text = str(exc).strip()
+    first = text.splitlines()[0] if text else ""
+    if "weights_only" in text or "Weights only load failed" in first:
+        first = "not a file of tensors (damaged, truncated, or holding other objects)"
+    return f"{type(exc).__name__}: {first}" if first else type(exc).__name__
+
+
 def load_policy(path, expect_method: str | None = None, params_class=None, device: str = "cpu") -> PolicyPredictor:
     """A shipped policy (``.json`` + ``.pt``) as a ``PolicyPredictor``, checked before use.
 
@@ -162,7 +173,10 @@ def load_policy(path, expect_method: str | None = None, params_class=None, devic
     params, obs_size, channels = _policy_fields(js, info, params_class or spec.params_class())
     policy = spec.policy_class()(actor_observation_space(obs_size, channels), spaces.Discrete(9), lambda _: 0.0,
                                  **policy_kwargs(params, spec.centralised, spec.recurrent, inference=True))
-    weights = th.load(io.BytesIO(data), weights_only=True, map_location="cpu")
+    try:
+        weights = th.load(io.BytesIO(data), weights_only=True, map_location="cpu")
+    except Exception as exc:  # random bytes, a truncated file, objects other than tensors
+        raise ValueError(f"{pt}: the weights do not load ({load_error(exc)})") from None
     if not isinstance(weights, dict):
         raise ValueError(f"{pt} does not hold a state dict")
     weights.update({ALIAS_PREFIX + k[len("features_extractor."):]: v for k, v in list(weights.items())
@@ -225,7 +239,7 @@ def load_sb3_policy(path, method: str, device: str = "cpu") -> PolicyPredictor:
         model = spec.algorithm_class().load(path, device=resolve_device(device))
     except Exception as exc:  # zipfile / pickle / SB3 errors: a damaged file or another algorithm
         raise ValueError(f"cannot load {path} as a {method} model ({spec.algorithm_class().__name__}): "
-                         f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+                         f"{load_error(exc)}") from None
     space = model.observation_space
     keys = set(getattr(space, "spaces", {}))
     if not {"obs", "action_mask"} <= keys or getattr(model.action_space, "n", None) != 9:

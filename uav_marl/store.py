@@ -147,8 +147,9 @@ class RowWriter:
         self.path = Path(path)
         if self.path.is_dir():
             raise HarnessError(f"{self.path} is a directory; give a file name")
-        if self.path.is_dir():
-            raise HarnessError(f"{self.path} is a directory, not an episodes file")
+        if self.path.exists() and not self.path.is_file():  # /dev/null, a FIFO, a link to either
+            raise HarnessError(f"{self.path} is not a regular file (rows are appended and synced to disk); "
+                               "give a file name")
         self._lock_path = self.path.with_name(f".{self.path.name}.lock")
         self._lock = self._take_lock()
         try:
@@ -160,11 +161,22 @@ class RowWriter:
         new = not self.path.exists() or self.path.stat().st_size == 0
         self._created = not self.path.exists()
         self.rows = 0
-        self._file = open(self.path, "a", newline="")
-        self._writer = csv.DictWriter(self._file, fieldnames=ROW_FIELDS, lineterminator="\n")
-        if new:
-            self._writer.writeheader()
+        self._file = None
+        try:
+            self._file = open(self.path, "a", newline="")
+            self._writer = csv.DictWriter(self._file, fieldnames=ROW_FIELDS, lineterminator="\n")
+            if new:
+                self._writer.writeheader()
             self._file.flush()
+            os.fsync(self._file.fileno())  # every row is synced: find out now, not after the episodes
+        except OSError as exc:
+            if self._file is not None:
+                self._file.close()
+            if self._created:
+                self.path.unlink(missing_ok=True)
+            self._release_lock()
+            raise HarnessError(f"cannot write {self.path}: {exc.strerror or exc} (rows are appended and synced "
+                               "to disk as each episode ends)") from None
 
     def _take_lock(self):
         """The lock file, held (``flock``); a lock file removed by the writer before us while we
