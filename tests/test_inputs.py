@@ -134,3 +134,26 @@ def test_an_output_that_cannot_be_synced_is_refused_before_any_episode(tmp_path,
     err = capsys.readouterr().err
     assert f"cannot write {out}: Invalid argument" in err and not ran
     assert sorted(p.name for p in tmp_path.iterdir()) == ["null.csv"]  # no header-only file, no lock left
+
+
+def test_a_run_folder_has_one_writer_and_a_stale_lock_is_taken_over(tmp_path, capsys):
+    import json
+    import os
+
+    from uav_marl.locks import FileLock
+
+    tiny = json.dumps({"ippo": {"n_envs": 2, "n_steps": 8, "batch_size": 16, "n_epochs": 1, "features_dim": 16,
+                       "channels": 4, "hidden": 8}})
+    (tmp_path / "p.json").write_text(tiny)
+    args = ["train", "--algo", "ippo", "--timesteps", "16", "--out", str(tmp_path), "--params",
+            str(tmp_path / "p.json"), "--eval-episodes", "1"]
+    lock_path = tmp_path / ".train__ippo__0.lock"
+    with FileLock(lock_path, "held by the test"):  # another process training this folder
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "train__ippo__0 is being trained by another process" in err
+        assert f"process {os.getpid()}" in err
+        assert not (tmp_path / "train__ippo__0").exists()  # nothing written
+    lock_path.write_text(json.dumps({"pid": 999999, "host": "gone", "command": "uav-marl train"}))  # stale
+    assert main(args) == 0
+    assert (tmp_path / "train__ippo__0" / "final_eval.json").exists() and not lock_path.exists()

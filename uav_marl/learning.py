@@ -26,6 +26,7 @@ from uav_marl import registry
 from uav_marl.config import SCENARIOS, ScenarioConfig
 from uav_marl.errors import UsageError
 from uav_marl.grid import observation_channels
+from uav_marl.locks import FileLock
 from uav_marl.paths import models_dir
 from uav_marl.rollout import ACTION_MODES
 from uav_marl.runs import (  # noqa: F401  (re-exported: the run's parameters and files live in uav_marl.runs)
@@ -132,10 +133,7 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
     that stops training early raises ``TrainingStopped``. ``threads``: torch / BLAS threads of this
     process (default 1; ``None`` leaves them as they are).
     """
-    from stable_baselines3.common.callbacks import CallbackList
-    from tqdm import tqdm
-
-    from uav_marl.callbacks import CheckpointCallback, EvaluationCallback, ProgressCallback, RolloutCurveCallback
+    from uav_marl.callbacks import EvaluationCallback
 
     evaluation_class = evaluation_class or EvaluationCallback
 
@@ -157,6 +155,22 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         raise UsageError(f"{spec.algo}: 0 environment steps means imitation only, which needs a teacher "
                          "(--teacher HEURISTIC)")
     config = spec.config()
+    run_dir = spec.directory
+    busy = f"{run_dir} is being trained by another process; wait for it, or choose another --out or --seed"
+    with FileLock(run_dir.with_name(f".{run_dir.name}.lock"), busy, error=UsageError):
+        return _train_run(spec, config, params, resume, progress, command_line, evaluation_class,
+                          evaluation_kwargs or {}, callbacks)
+
+
+def _train_run(spec: RunSpec, config: ScenarioConfig, params, resume: bool, progress: bool,
+               command_line: str | None, evaluation_class: type, evaluation_kwargs: dict[str, Any],
+               callbacks: Sequence):
+    """``train`` with its checks done and the run folder's lock held (one writer per run folder)."""
+    from stable_baselines3.common.callbacks import CallbackList
+    from tqdm import tqdm
+
+    from uav_marl.callbacks import CheckpointCallback, ProgressCallback, RolloutCurveCallback
+
     run_dir = spec.directory
     final_path = run_dir / "model.zip"
     curve_path = run_dir / "learning_curve.csv"
@@ -210,7 +224,7 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
 
     bar = tqdm(total=spec.timesteps, initial=start_steps, desc=f"{spec.algo} seed {spec.seed}", unit="env step",
                disable=not progress)
-    evaluation = evaluation_class(spec, config, curve_path, start_steps, **(evaluation_kwargs or {}))
+    evaluation = evaluation_class(spec, config, curve_path, start_steps, **evaluation_kwargs)
     safeguards = []
     if params.critic_warmup or params.dagger_until:  # first: it decides whether PPO moves the actor
         from uav_marl.imitation import CriticWarmupCallback

@@ -4,13 +4,13 @@ rerun; a lock against a second writer; files written atomically."""
 from __future__ import annotations
 
 import csv
-import fcntl
 import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
 from uav_marl.harness import KEY_FIELDS, METRICS, ROW_FIELDS, EpisodeTask, HarnessError
+from uav_marl.locks import FileLock
 
 
 # ---------------------------------------------------------------------------------- CSV files
@@ -178,37 +178,12 @@ class RowWriter:
             raise HarnessError(f"cannot write {self.path}: {exc.strerror or exc} (rows are appended and synced "
                                "to disk as each episode ends)") from None
 
-    def _take_lock(self):
-        """The lock file, held (``flock``); a lock file removed by the writer before us while we
-        waited is not a lock: take the one now at its path."""
-        for _ in range(100):
-            try:
-                self.path.parent.mkdir(parents=True, exist_ok=True)
-                lock = open(self._lock_path, "a")
-            except OSError as exc:
-                raise HarnessError(f"cannot write {self.path}: {exc.strerror}") from None
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                lock.close()
-                raise HarnessError(f"{self.path} is being written by another run; wait for it or use another "
-                                   "file") from None
-            try:
-                same = os.stat(self._lock_path).st_ino == os.fstat(lock.fileno()).st_ino
-            except FileNotFoundError:
-                same = False
-            if same:
-                return lock
-            lock.close()
-        raise HarnessError(f"cannot lock {self.path}")  # pragma: no cover
+    def _take_lock(self) -> FileLock:
+        return FileLock(self._lock_path, f"{self.path} is being written by another run; wait for it or use "
+                        "another file", error=HarnessError).acquire()
 
     def _release_lock(self) -> None:
-        """Remove the lock file while holding it (nothing is left behind), then release it."""
-        try:
-            self._lock_path.unlink(missing_ok=True)
-        except OSError:
-            pass
-        self._lock.close()
+        self._lock.release()
 
     def write(self, row: dict[str, Any]) -> None:
         self._writer.writerow(row)
