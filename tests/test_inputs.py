@@ -157,3 +157,79 @@ def test_a_run_folder_has_one_writer_and_a_stale_lock_is_taken_over(tmp_path, ca
     lock_path.write_text(json.dumps({"pid": 999999, "host": "gone", "command": "uav-marl train"}))  # stale
     assert main(args) == 0
     assert (tmp_path / "train__ippo__0" / "final_eval.json").exists() and not lock_path.exists()
+
+
+def test_sizes_are_bounded_by_the_memory_budget_not_fixed_maxima(monkeypatch):
+    from uav_marl.config import make_config
+    from uav_marl.memory import MEMORY_ENV, memory_budget
+    from uav_marl.world import World
+
+    monkeypatch.setenv(MEMORY_ENV, "4")
+    assert memory_budget() == 4 * 2**30
+    with pytest.raises(ValueError, match=r"ScenarioConfig\.n_uavs: a world of 10,000 UAVs .* GiB budget"):
+        make_config("train", n_uavs=10000)
+    monkeypatch.setenv(MEMORY_ENV, "100")  # a bigger machine: the same world is allowed
+    make_config("train", n_uavs=10000)
+    monkeypatch.setenv(MEMORY_ENV, "4")
+    config = make_config("train", n_uavs=1000)  # one copy fits, 64 do not
+    with pytest.raises(ValueError, match="World batch"):
+        World(config, 64)
+    for bad in ("0", "-1", "lots", "inf"):
+        monkeypatch.setenv(MEMORY_ENV, bad)
+        with pytest.raises(ValueError, match=MEMORY_ENV):
+            memory_budget()
+
+
+def test_a_chunk_of_episodes_holds_as_many_world_copies_as_fit(monkeypatch):
+    from uav_marl.harness import EpisodeTask, chunks
+    from uav_marl.memory import MEMORY_ENV, world_bytes
+
+    tasks = [EpisodeTask("random", "train", 5, seed) for seed in range(16)]
+    assert [len(c) for c in chunks(tasks)] == [16]
+    monkeypatch.setenv(MEMORY_ENV, str(3 * world_bytes(5, 20, 20) / 0.25 / 2**30))  # a quarter holds 3
+    assert [len(c) for c in chunks(tasks)] == [3, 3, 3, 3, 3, 1]
+
+
+@pytest.mark.parametrize("params, field", [({"n_steps": 10**7}, "n_steps"), ({"n_envs": 10**5}, "n_envs"),
+                                           ({"hidden": 10**12}, "hidden"), ({"hidden": 20000}, "hidden"),
+                                           ({"batch_size": 10**7, "n_steps": 10**5}, "batch_size"),
+                                           ({"bc_episodes": 100000, "teacher": "aco"}, "bc_episodes")])
+def test_training_sizes_that_cannot_fit_are_one_line_before_anything_is_written(tmp_path, monkeypatch, capsys,
+                                                                                params, field):
+    import json
+
+    from uav_marl.memory import MEMORY_ENV
+
+    monkeypatch.setenv(MEMORY_ENV, "8")
+    (tmp_path / "p.json").write_text(json.dumps({"ippo": params}))
+    assert main(["train", "--algo", "ippo", "--out", str(tmp_path / "runs"), "--params", str(tmp_path / "p.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and field in err and ("GiB" in err or "cannot be built" in err)
+    assert not (tmp_path / "runs").exists()
+
+
+def test_evaluate_with_more_uavs_than_fit_is_refused_before_any_episode(tmp_path, monkeypatch, capsys):
+    from uav_marl.memory import MEMORY_ENV
+
+    monkeypatch.setenv(MEMORY_ENV, "4")
+    out = tmp_path / "e.csv"
+    assert main(["evaluate", "--method", "random", "--uavs", "10000", "--episodes", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "n_uavs" in err and "GiB" in err and len(err.splitlines()) == 1 and not out.exists()
+
+
+def test_a_policy_file_edited_to_another_size_is_refused_before_it_is_built(tmp_path):
+    import json
+    import shutil
+
+    from uav_marl.paths import models_dir
+    from uav_marl.predictors import load_policy
+
+    for suffix in (".json", ".pt"):
+        shutil.copy(models_dir() / "ippo" / f"seed_0{suffix}", tmp_path / f"seed_0{suffix}")
+    js = tmp_path / "seed_0.json"
+    info = json.loads(js.read_text())
+    for hidden, match in ((20000, r"weights do not fit .* \(20000, "), (10**12, "cannot be built")):
+        js.write_text(json.dumps({**info, "params": {**info["params"], "hidden": hidden}}))
+        with pytest.raises(ValueError, match=match):
+            load_policy(tmp_path / "seed_0.pt")

@@ -15,6 +15,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from uav_marl.memory import check_world
+
 TARGET_MOTIONS = ("random_walk", "random_waypoint")
 #: Reward variants beyond the paper; the first of each is the paper's (the default).
 TRACKING_REWARDS = ("per_uav", "shared")
@@ -26,7 +28,8 @@ OBSERVATION_FIELDS = ("obs_size", "obs_summary", "obs_clock", "belief_filter", "
 BELIEF_FILTERS = ("none", "local", "team")
 REAL_FIELDS = ("p_detect", "p_false_alarm", "sensing_radius", "comm_radius", "decay", "w_track", "w_explore",
                "w_overlap", "target_speed")
-#: Sizes beyond these cannot fit this suite's dense per-UAV maps on an ordinary machine.
+#: Sanity maxima of the sizes; what a machine can hold is checked against its memory
+#: (``uav_marl.memory.check_world``, the last check of a config).
 MAX_SIDE = 2_000
 MAX_AGENTS = 10_000
 MAX_MAP_CELLS = 50_000_000
@@ -174,6 +177,7 @@ class ScenarioConfig:
         if self.obs_summary and min(self.width, self.height) < self.obs_size:
             raise ValueError(f"ScenarioConfig.obs_summary needs a grid at least obs_size = {self.obs_size} wide "
                              f"and high, got {self.width}x{self.height}")
+        check_world(self.n_uavs, self.width, self.height, self.belief_filter != "none")  # last: fields valid
 
     @property
     def n_cells(self) -> int:

@@ -19,6 +19,7 @@ from typing import Any, Sequence
 
 from uav_marl import registry
 from uav_marl.config import ScenarioConfig, get_scenario
+from uav_marl.memory import copies_that_fit
 from uav_marl.metrics import DIAGNOSTICS, PAPER_METRICS, RETURNS
 from uav_marl.paths import shipped_models
 from uav_marl.rollout import NATIVE_MODE, run_episodes
@@ -233,7 +234,7 @@ def run_chunk(tasks: Sequence[EpisodeTask], predictor=None) -> list[dict[str, An
     if predictor is None:
         predictor = cached_predictor(first.method, first.params, first.model)
     results = run_episodes(predictor, config, [t.seed for t in tasks], method=first.method,
-                           action_mode=first.mode, batch=CHUNK["learned"])
+                           action_mode=first.mode, batch=len(tasks))
     tag, run = first.identity
     rows = []
     for task, result in zip(tasks, results):
@@ -259,6 +260,8 @@ def chunks(tasks: Sequence[EpisodeTask]) -> list[list[EpisodeTask]]:
         groups.setdefault(t.setting(), []).append(t)
     out = []
     for group in groups.values():
-        size = CHUNK["learned" if group[0].learned else "heuristic"]
+        c = group[0].config()  # a chunk steps as copies of one world: as many as a quarter of the budget holds
+        size = min(CHUNK["learned" if group[0].learned else "heuristic"],
+                   copies_that_fit(c.n_uavs, c.width, c.height, c.belief_filter != "none"))
         out += [group[k:k + size] for k in range(0, len(group), size)]
     return out

@@ -42,6 +42,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from uav_marl import registry
 from uav_marl.config import ScenarioConfig
+from uav_marl.grid import observation_channels
+from uav_marl.memory import check_fits
 from uav_marl.policies import CRITIC_PREFIXES
 from uav_marl.rollout import DEFAULT_BATCH, run_episodes
 
@@ -79,6 +81,18 @@ class Demonstrations:
         return {key: float(np.mean([e[key] for e in self.episodes])) for key in keys}
 
 
+def demonstration_bytes(config: ScenarioConfig, episodes: int) -> float:
+    """What ``episodes`` demonstrations hold in memory: each UAV step's float32 window, int8 mask
+    and int64 action, twice over (the per-batch parts and their concatenation)."""
+    per_step = 4 * observation_channels(config) * config.obs_size ** 2 + 9 + 8
+    return 2.0 * episodes * config.max_steps * config.n_uavs * per_step
+
+
+def check_demonstrations(config: ScenarioConfig, episodes: int) -> None:
+    check_fits(demonstration_bytes(config, episodes), "bc_episodes",
+               f"{episodes:,} demonstration episodes of {config.max_steps} steps x {config.n_uavs} UAVs kept in memory")
+
+
 def collect_demonstrations(teacher: str, config: ScenarioConfig, seeds: Sequence[int],
                            params: dict[str, Any] | None = None, batch: int = DEFAULT_BATCH,
                            progress: bool = False) -> Demonstrations:
@@ -90,6 +104,7 @@ def collect_demonstrations(teacher: str, config: ScenarioConfig, seeds: Sequence
         raise ValueError(f"teacher must be a heuristic, got the learned method {teacher!r}")
     if not seeds:
         raise ValueError("collect_demonstrations needs at least one seed")
+    check_demonstrations(config, len(seeds))
     predictor = spec.make_predictor(params)
     started = time.perf_counter()
     obs_parts, mask_parts, action_parts, rows = [], [], [], []

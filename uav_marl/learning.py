@@ -69,6 +69,53 @@ def build_model(algo: str, venv, params: TrainParams, seed: int | None = None, v
     )
 
 
+def check_training_size(algo: str, config: ScenarioConfig, params: TrainParams) -> int:
+    """Refuse, before anything is allocated, a run whose environment copies, rollout buffer,
+    network (with its gradients and Adam's two moments) or minibatch would not fit the memory
+    budget (``uav_marl.memory``), naming the field. Returns the estimated bytes."""
+    import math
+
+    from gymnasium import spaces
+
+    from uav_marl.memory import check_fits, check_world, world_bytes
+    from uav_marl.policies import parameter_shapes, policy_kwargs
+    from uav_marl.vec_env import training_observation_space
+
+    spec = registry.get(algo)
+    c, p = config, params
+    if p.teacher is not None:
+        from uav_marl.imitation import check_demonstrations
+
+        check_demonstrations(c, p.bc_episodes)
+    filtered = c.belief_filter != "none"
+    check_world(c.n_uavs, c.width, c.height, filtered, copies=p.n_envs, copies_field="TrainParams.n_envs")
+    space = training_observation_space(c, spec.centralised, p.distills)
+    floats = sum(math.prod(s.shape) for s in space.spaces.values())
+    slots = p.n_envs * c.n_uavs
+    # SB3's buffer: each key as float32, plus actions, rewards, returns, starts, values, log-probs,
+    # advantages (and the recurrent policies' four LSTM states per slot and step).
+    per_step = 4 * (floats + 7 + (4 * p.lstm_hidden if spec.recurrent else 0))
+    buffer = float(p.n_steps) * slots * per_step
+    total = world_bytes(c.n_uavs, c.width, c.height, filtered, p.n_envs) + buffer
+    check_fits(total, "TrainParams.n_steps x n_envs", f"a rollout buffer of {p.n_steps:,} steps x {slots:,} slots "
+                                             f"({p.n_envs} copies x {c.n_uavs} UAVs)")
+    try:
+        shapes = parameter_shapes(spec.policy_class(), space, spaces.Discrete(9),
+                                  policy_kwargs(p, spec.centralised, spec.recurrent))
+    except (RuntimeError, ValueError, OverflowError) as exc:
+        raise ValueError(f"TrainParams.hidden: the network cannot be built ({type(exc).__name__}: {exc})") from None
+    n_params = sum(math.prod(s) for s in shapes.values())
+    total += 16.0 * n_params  # weights, gradients, Adam's two moments, float32
+    check_fits(total, "TrainParams.hidden", f"a network of {n_params:,} parameters (hidden {p.hidden}, "
+                                            f"channels {p.channels}) trained with Adam")
+    # One minibatch through the extractors, forward and backward: each input float widened to
+    # about three times the CNN's channels, kept for the backward pass.
+    batch = min(p.batch_size, p.n_steps * slots)
+    total += 4.0 * batch * floats * 3 * max(p.channels, 1) * 2
+    check_fits(total, "TrainParams.batch_size", f"minibatches of {batch:,} transitions")
+    return int(total)
+
+
 def make_training_env(config: ScenarioConfig, algo: str, params: TrainParams):
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -155,6 +202,10 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         raise UsageError(f"{spec.algo}: 0 environment steps means imitation only, which needs a teacher "
                          "(--teacher HEURISTIC)")
     config = spec.config()
+    try:
+        check_training_size(spec.algo, config, params)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     run_dir = spec.directory
     busy = f"{run_dir} is being trained by another process; wait for it, or choose another --out or --seed"
     with FileLock(run_dir.with_name(f".{run_dir.name}.lock"), busy, error=UsageError):

@@ -231,6 +231,15 @@ class MaskedRecurrentActorCriticPolicy(_MaskedLogits, RecurrentMultiInputActorCr
 CRITIC_PREFIXES = ("vf_features_extractor.", "mlp_extractor.value_net.", "value_net.", "lstm_critic.", "critic.")
 
 
+def parameter_shapes(policy_class, observation_space, action_space, kwargs: dict) -> dict[str, tuple[int, ...]]:
+    """The shapes of the parameters (and buffers) ``policy_class(observation_space, action_space,
+    **kwargs)`` would have, from a build on torch's ``meta`` device: nothing is allocated or
+    initialised, so a size typed by mistake is measured in milliseconds before it is refused."""
+    with th.device("meta"):
+        policy = policy_class(observation_space, action_space, lambda _: 0.0, **kwargs)
+    return {name: tuple(t.shape) for name, t in policy.state_dict().items()}
+
+
 def policy_kwargs(params, centralised: bool = False, recurrent: bool = False, inference: bool = False) -> dict:
     """SB3 ``policy_kwargs`` for the masked policies from ``TrainParams``-like ``params``.
 

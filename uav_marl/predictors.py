@@ -8,12 +8,14 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch as th
 from gymnasium import spaces
 
-from uav_marl.policies import CRITIC_PREFIXES, policy_kwargs
+from uav_marl.memory import check_fits
+from uav_marl.policies import CRITIC_PREFIXES, parameter_shapes, policy_kwargs
 
 #: Version tag of the shipped policy format (weights + JSON, no pickles).
 POLICY_FORMAT = "uav-marl-policy/1"
@@ -171,16 +173,30 @@ def load_policy(path, expect_method: str | None = None, params_class=None, devic
     if hashlib.sha256(data).hexdigest() != info.get("sha256"):
         raise ValueError(f"{pt} does not match {js.name} (SHA-256 differs): damaged or replaced")
     params, obs_size, channels = _policy_fields(js, info, params_class or spec.params_class())
-    policy = spec.policy_class()(actor_observation_space(obs_size, channels), spaces.Discrete(9), lambda _: 0.0,
-                                 **policy_kwargs(params, spec.centralised, spec.recurrent, inference=True))
     try:
         weights = th.load(io.BytesIO(data), weights_only=True, map_location="cpu")
     except Exception as exc:  # random bytes, a truncated file, objects other than tensors
         raise ValueError(f"{pt}: the weights do not load ({load_error(exc)})") from None
-    if not isinstance(weights, dict):
-        raise ValueError(f"{pt} does not hold a state dict")
+    if not isinstance(weights, dict) or not all(isinstance(v, th.Tensor) for v in weights.values()):
+        raise ValueError(f"{pt} does not hold a state dict of tensors")
     weights.update({ALIAS_PREFIX + k[len("features_extractor."):]: v for k, v in list(weights.items())
                     if k.startswith("features_extractor.")})
+    # The policy the JSON describes, measured on torch's meta device before anything is allocated:
+    # a JSON edited to another size is refused here, not after minutes of initialising its layers.
+    space, kwargs = actor_observation_space(obs_size, channels), policy_kwargs(params, spec.centralised, spec.recurrent,
+                                                                               inference=True)
+    try:
+        shapes = parameter_shapes(spec.policy_class(), space, spaces.Discrete(9), kwargs)
+    except (RuntimeError, ValueError, OverflowError) as exc:
+        raise ValueError(f"{js}: its params describe a network that cannot be built ({type(exc).__name__})") from None
+    wrong = [k for k, v in weights.items() if k in shapes and tuple(v.shape) != shapes[k]]
+    if wrong:
+        raise ValueError(f"{pt}: weights do not fit the {spec.name} policy {js.name} describes ({wrong[0]}: "
+                         f"{tuple(weights[wrong[0]].shape)} in the weights, {shapes[wrong[0]]} by its params)")
+    check_fits(8.0 * sum(math.prod(s) for s in shapes.values()), f"{js} params",
+               f"the {spec.name} policy it describes")
+    # No orthogonal initialisation: every actor weight is overwritten by the file's.
+    policy = spec.policy_class()(space, spaces.Discrete(9), lambda _: 0.0, **kwargs, ortho_init=False)
     try:
         missing, unexpected = policy.load_state_dict(weights, strict=False)
     except RuntimeError as exc:

@@ -442,6 +442,12 @@ register("mappo-bc-planner", variant_of="mappo-bc-aco", defaults={"teacher": "pl
          overrides={"belief_filter": "local", "obs_filter": True, "obs_clock": True, "obs_size": 11},
          description="mappo-tuned's policy cloned on planner-filter's demonstrations, observing the filtered "
                      "belief and the clock, no RL (beyond the paper)")
+# mappo-dagger-aco's DAgger on planner-filter: the learner acts, planner-filter labels its states,
+# only the distillation moves the actor, from the 320-episode clone above (issue 35).
+register("mappo-dagger-planner", variant_of="mappo-bc-planner", defaults={**DAGGER, "bc_episodes": 320},
+         timesteps=100_000, cost=1.5, sampler="tuning.samplers:sample_dagger_params",
+         description="mappo-bc-planner, then DAgger on planner-filter's actions in the learner's own states "
+                     "(beyond the paper)")
 
 
 class PluginError(ImportError):

@@ -36,7 +36,22 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from uav_marl.config import ScenarioConfig
 from uav_marl.env import UavSearchTrackEnv
-from uav_marl.grid import N_ACTIONS, state_channels
+from uav_marl.grid import N_ACTIONS, observation_channels, state_channels
+
+
+def training_observation_space(config: ScenarioConfig, include_state: bool = False,
+                               teacher: bool = False) -> spaces.Dict:
+    """Each slot's observation space (see the module docstring)."""
+    c = config
+    parts = {
+        "obs": spaces.Box(0.0, 1.0, (observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32),
+        "action_mask": spaces.Box(0.0, 1.0, (N_ACTIONS,), dtype=np.float32),
+    }
+    if include_state:
+        parts["state"] = spaces.Box(0.0, 1.0, (state_channels(c) + 1, c.width, c.height), dtype=np.float32)
+    if teacher:
+        parts["teacher_action"] = spaces.Box(0.0, N_ACTIONS - 1, (1,), dtype=np.float32)
+    return spaces.Dict(parts)
 
 
 class TrainingEnv(ParallelEnv):
@@ -56,16 +71,7 @@ class TrainingEnv(ParallelEnv):
             self._teacher = registry.get(teacher).make_predictor()
         self.possible_agents = self.env.possible_agents
         self.render_mode = None
-        c = config
-        parts = {
-            "obs": self.env.observation_space(self.possible_agents[0]),
-            "action_mask": spaces.Box(0.0, 1.0, (N_ACTIONS,), dtype=np.float32),
-        }
-        if include_state:
-            parts["state"] = spaces.Box(0.0, 1.0, (state_channels(c) + 1, c.width, c.height), dtype=np.float32)
-        if teacher is not None:
-            parts["teacher_action"] = spaces.Box(0.0, N_ACTIONS - 1, (1,), dtype=np.float32)
-        self._space = spaces.Dict(parts)
+        self._space = training_observation_space(config, include_state, teacher is not None)
         self._action_space = spaces.Discrete(N_ACTIONS)
 
     @property

@@ -36,6 +36,7 @@ from uav_marl.grid import (
     observation_channels,
     state_channels,
 )
+from uav_marl.memory import check_world
 
 
 def first_episode_entropy(seed_rng: np.random.Generator) -> int:
@@ -144,6 +145,8 @@ class World:
         if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
             raise ValueError(f"batch must be an integer >= 1, got {batch!r}")
         self.config, self.batch = config, int(batch)
+        if self.batch > 1:  # one copy is checked by the config
+            check_world(config.n_uavs, config.width, config.height, config.belief_filter != "none", self.batch)
         self.tables = t = GridTables(config)
         self.shape, self.offsets = t.shape, t.offsets
         n, k = config.n_uavs, len(self.offsets)
