@@ -210,7 +210,7 @@ def test_kickstart_run_curve_starts_at_the_clone_and_distills(tmp_path):
     teacher = curve[curve.source == "teacher"]
     assert len(teacher) == 1 and teacher.env_steps.iloc[0] == 0 and teacher.action_mode.iloc[0] == "native"
     assert set(curve[curve.source == "eval"].env_steps) >= {0, 16, 32, 48}
-    assert len(list((run / "checkpoints").glob("model_*.zip"))) == 2  # keep_checkpoints
+    assert len(list((run / "checkpoints").glob("state_*.json"))) == 2  # keep_checkpoints
     meta = json.loads((run / "policy.json").read_text())
     assert meta["params"]["teacher"] == "acmommt" and meta["params"]["distill_coef"] == 1.0
 
@@ -227,7 +227,7 @@ def test_imitation_only_run_and_extension(tmp_path, capsys):
     run = tmp_path / "train__ippo__0"
     assert set(final) == {"argmax", "sample", "spread"} and (run / "policy.json").exists()
     assert json.loads((run / "run.json").read_text())["timesteps_env_run"] == 0
-    assert [p.name for p in (run / "checkpoints").glob("model_*.zip")] == ["model_000000000.zip"]
+    assert [p.name for p in (run / "checkpoints").glob("state_*.json")] == ["state_000000000.json"]
     with pytest.raises(UsageError, match="started for 0"):  # an imitation-only run stays one
         train(RunSpec(timesteps=32, params=params, **base), resume=True, progress=False)
 

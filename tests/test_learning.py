@@ -251,18 +251,21 @@ def test_same_seed_same_first_update():
 
 def test_resume_continues_from_checkpoint_and_falls_back_past_a_damaged_one(tmp_path, capsys):
     base = dict(algo="ippo", scenario="train", seed=0, out=str(tmp_path), params=dict(TINY), eval_every=16,
-                eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=10))
+                eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=8))
     train(RunSpec(timesteps=64, **base), progress=False)
     run = tmp_path / "train__ippo__0"
     (run / "model.zip").unlink()  # as if interrupted after the last checkpoint
     (run / "final_eval.json").unlink()
-    ckpts = sorted((run / "checkpoints").glob("model_*.zip"))
+    ckpts = sorted((run / "checkpoints").glob("state_*.json"))
     assert len(ckpts) >= 3, "checkpoints written"
-    ckpts[-1].write_bytes(ckpts[-1].read_bytes()[:100])  # a truncated latest checkpoint
-    (run / "checkpoints" / ckpts[-2].name.replace("model_", "vecnormalize_").replace(".zip", ".pkl")).unlink()
+    assert not list((run / "checkpoints").glob("*.zip")) + list((run / "checkpoints").glob("*.pkl"))  # no pickles
+    pt = ckpts[-1].with_suffix(".pt")
+    pt.write_bytes(pt.read_bytes()[:100])  # a truncated latest checkpoint
+    ckpts[-2].write_text("{")  # and a damaged record of the one before
     train(RunSpec(timesteps=64, **base), resume=True, progress=False)
     err = capsys.readouterr().err
-    assert "does not load" in err and "no normaliser" in err
+    assert f"checkpoint {ckpts[-1].name} does not load" in err and "SHA-256 differs" in err
+    assert f"checkpoint {ckpts[-2].name} does not load" in err
     import pandas as pd
 
     curve = pd.read_csv(run / "learning_curve.csv")
@@ -401,7 +404,7 @@ def test_resume_keeps_the_runs_cadence_and_settings_and_says_when_it_starts_over
     assert main(["train", "--algo", "ippo", "--resume", "--timesteps", "32", "--out", out]) == 0
     meta = json.loads((run / "run.json").read_text())
     assert meta["eval_every"] == 16 and meta["params"]["hidden"] == TINY["hidden"] and meta["timesteps_env"] == 32
-    assert [p.name for p in (run / "checkpoints").glob("model_*.zip")] == ["model_000000032.zip"]
+    assert [p.name for p in (run / "checkpoints").glob("state_*.json")] == ["state_000000032.json"]
     capsys.readouterr()
     assert main(["train", "--algo", "ippo", "--resume", "--eval-every", "8", "--out", out]) == 2
     assert "started with --eval-every 16" in capsys.readouterr().err
@@ -418,7 +421,7 @@ def test_resume_keeps_the_runs_cadence_and_settings_and_says_when_it_starts_over
     train(spec, resume=True, progress=False)
     assert "no checkpoint to resume from; starting from 0" in capsys.readouterr().err
     # The API too keeps the run's --keep-checkpoints where the spec gives none; another is recorded.
-    assert [p.name for p in (run / "checkpoints").glob("model_*.zip")] == ["model_000000032.zip"]
+    assert [p.name for p in (run / "checkpoints").glob("state_*.json")] == ["state_000000032.json"]
     assert main(["train", "--algo", "ippo", "--resume", "--keep-checkpoints", "2", "--out", out]) == 0
     assert json.loads((run / "run.json").read_text())["keep_checkpoints"] == 2
     # a refused resume (a smaller budget) records nothing, the new number included
@@ -475,9 +478,7 @@ def test_tensorboard_logs_through_sb3(tmp_path):
 
 
 def test_init_from_starts_a_new_run_at_another_runs_weights_and_normaliser(tmp_path, capsys):
-    import pickle
 
-    from stable_baselines3 import PPO
 
     from uav_marl.cli import main
     from uav_marl.errors import UsageError
@@ -496,18 +497,17 @@ def test_init_from_starts_a_new_run_at_another_runs_weights_and_normaliser(tmp_p
     assert init["source_env_steps"] == 32 and init["source_algo"] == "ippo" and init["reward_normaliser"]
     assert json.loads((run / "run.json").read_text())["init_from"] == str(source)
     assert not (run / "imitation.json").exists()  # the source's weights, not a clone
-    start = PPO.load(run / "checkpoints" / "model_000000000.zip")
-    end = PPO.load(source / "checkpoints" / "model_000000032.zip")
-    assert start.learning_rate == 1e-3 and start.n_epochs == 2 and start.n_envs == 3 * end.n_envs // 2
-    for key, value in end.policy.state_dict().items():
-        assert torch.equal(start.policy.state_dict()[key], value), key
-    def normaliser(path):  # VecNormalize.load without attaching a venv
-        with open(path, "rb") as f:
-            return pickle.load(f)
+    from uav_marl.runs import read_checkpoint
 
-    norm = normaliser(run / "checkpoints" / "vecnormalize_000000000.pkl")
-    norm_source = normaliser(source / "checkpoints" / "vecnormalize_000000032.pkl")
-    assert norm.ret_rms.count == norm_source.ret_rms.count > 1 and norm.ret_rms.var == norm_source.ret_rms.var
+    start, start_tensors = read_checkpoint(run / "checkpoints" / "state_000000000.json")
+    end, end_tensors = read_checkpoint(source / "checkpoints" / "state_000000032.json")
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["params"]["learning_rate"] == 1e-3 and meta["params"]["n_epochs"] == 2 and meta["params"]["n_envs"] == 3
+    assert start["envs"] == "fresh" and end["envs"] is None  # the source ended mid-episode (max_steps 10)
+    for key, value in end_tensors["policy"].items():
+        assert torch.equal(start_tensors["policy"][key], value), key
+    norm, norm_source = start["normaliser"], end["normaliser"]
+    assert norm["count"] == norm_source["count"] > 1 and norm["var"] == norm_source["var"]
     # What does not fit is refused before anything is written.
     for params, algo, pattern in ((dict(TINY, hidden=16), "ippo", "does not fit"),
                                   (dict(TINY), "mappo", "not of mappo's family")):
@@ -545,3 +545,102 @@ def test_a_missing_curve_value_is_written_alike_before_and_after_a_resume_rewrit
     column = CURVE_FIELDS.index("entropy")
     assert [line.split(",")[column] for line in lines[1:]] == ["", ""]
     assert [line.split(",")[0] for line in lines[1:]] == ["10", "20"]
+
+
+class Interrupt(Exception):
+    """What a kill looks like to the run: it stops, whatever it was doing."""
+
+
+def _interrupting(monkeypatch, where: str, at: int):
+    """Callbacks (or a patch) that interrupt a run once at ``at`` env steps (``where``: in a rollout,
+    in PPO's update) or in the cloning."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    if where == "rollout":
+        class Crash(BaseCallback):
+            def _on_step(self):
+                if self.num_timesteps // 3 >= at:
+                    raise Interrupt(where)
+                return True
+
+        return [Crash()]
+    if where == "update":
+        calls = []
+        for cls in (registry.get("ippo").algorithm_class(), registry.get("rmappo").algorithm_class()):
+            original = cls.train
+
+            def train_then_crash(self, original=original):
+                calls.append(1)
+                if self.num_timesteps // 3 >= at:
+                    raise Interrupt(where)
+                return original(self)
+
+            monkeypatch.setattr(cls, "train", train_then_crash)
+        return []
+    import uav_marl.imitation as imitation
+
+    original_clone = imitation.clone
+
+    def clone_then_crash(*args, **kwargs):
+        original_clone(*args, **kwargs)
+        raise Interrupt(where)
+
+    monkeypatch.setattr(imitation, "clone", clone_then_crash)
+    return []
+
+
+@pytest.mark.parametrize("algo, extra, where, at", [
+    ("ippo", {}, "rollout", 88),
+    ("rmappo", {}, "update", 80),
+    ("mappo-kick-aco", {"bc_episodes": 4, "critic_warmup": 48, "distill_until": 400, "distill_epochs": 1},
+     "rollout", 72),
+    ("mappo-kick-aco", {"bc_episodes": 4, "critic_warmup": 48, "distill_until": 400, "distill_epochs": 1},
+     "cloning", 0),
+])
+def test_a_run_interrupted_and_resumed_ends_bit_for_bit_as_the_uninterrupted_one(tmp_path, monkeypatch, capsys,
+                                                                                 algo, extra, where, at):
+    import pandas as pd
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    params = dict(TINY, batch_size=16, n_epochs=2, **extra)
+
+    def spec(folder):  # 3 UAVs x 2 copies, episodes of 16 steps: a boundary every other rollout
+        return RunSpec(algo, "train", seed=0, timesteps=160, out=str(tmp_path / folder), params=params,
+                       eval_every=48, eval_episodes=1, final_eval_episodes=2, checkpoint_every=32,
+                       overrides=dict(max_steps=16, n_uavs=3))
+
+    whole = train(spec("a"), progress=False)
+    with monkeypatch.context() as patch:
+        with pytest.raises(Interrupt):
+            train(spec("b"), progress=False, callbacks=_interrupting(patch, where, at))
+    resumed = train(spec("b"), resume=True, progress=False)
+    a, b = (tmp_path / f / f"train__{algo}__0" for f in ("a", "b"))
+    wa, wb = (load_from_zip_file(r / "model.zip")[1]["policy"] for r in (a, b))
+    assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+    ca, cb = (pd.read_csv(r / "learning_curve.csv").drop(columns="wall_seconds") for r in (a, b))
+    pd.testing.assert_frame_equal(ca, cb)
+    assert resumed == whole
+    assert "not exact" not in capsys.readouterr().err
+
+
+def test_an_sb3_checkpoint_of_an_earlier_release_still_resumes_and_says_so_once(tmp_path, capsys):
+    """The committed runs of earlier releases hold ``model_*.zip`` and ``vecnormalize_*.pkl``."""
+    from uav_marl.learning import _load_checkpoint, check_train_params, make_training_env
+
+    base = dict(algo="ippo", scenario="train", seed=0, out=str(tmp_path), params=dict(TINY), eval_every=16,
+                eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=8))
+    train(RunSpec(timesteps=32, **base), progress=False)
+    run = tmp_path / "train__ippo__0"
+    config, params = RunSpec(timesteps=32, **base).config(), check_train_params("ippo", TINY)
+    model, steps, venv = _load_checkpoint(run, "ippo", make_training_env(config, "ippo", params), params, "cpu", 0)
+    for p in (run / "checkpoints").iterdir():  # the run as an earlier release left it
+        p.unlink()
+    model.save(run / "checkpoints" / "model_000000032.zip")
+    venv.save(run / "checkpoints" / "vecnormalize_000000032.pkl")
+    (run / "model.zip").unlink()
+    (run / "final_eval.json").unlink()
+    capsys.readouterr()
+    train(RunSpec(timesteps=48, **base), resume=True, progress=False)
+    err = capsys.readouterr().err
+    assert err.count("a checkpoint of an earlier release") == 1 and "not exactly" in err
+    assert (run / "final_eval.json").exists() and (run / "checkpoints" / "state_000000048.json").exists()

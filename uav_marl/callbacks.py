@@ -123,17 +123,41 @@ class EvaluationCallback(_EnvStepCallback):
         return True
 
 
+def episode_starts(model, config: ScenarioConfig) -> list[dict] | None:
+    """The environment copies' episode start states when every copy is at the first step of an
+    episode (the copies step in lockstep over episodes of ``max_steps``), else None."""
+    from uav_marl.vec_env import UavVecEnv, base_vec_env
+
+    copies = model.n_envs // config.n_uavs
+    per_copy = model.num_timesteps // config.n_uavs // copies
+    venv = base_vec_env(model.get_env())
+    if not isinstance(venv, UavVecEnv) or per_copy % config.max_steps != 0:
+        return None
+    return venv.episode_start_states()
+
+
 class CheckpointCallback(_EnvStepCallback):
-    """Model and reward normaliser every ``checkpoint_every`` environment steps (``save_checkpoint``;
-    SB3's own ``CheckpointCallback`` counts agent steps per call and writes in place)."""
+    """A checkpoint (``save_checkpoint``) at the first rollout start at or after each multiple of
+    ``checkpoint_every`` environment steps where every environment copy is at the first step of an
+    episode: between PPO's update and the next rollout, with nothing in flight, so a resume from it
+    continues exactly as the run would have. Where ``n_steps`` and ``max_steps`` put no episode
+    boundary at a rollout's start within one more period, the checkpoint is taken mid-episode (a
+    resume from it starts new episodes: not exact). (SB3's own ``CheckpointCallback`` counts agent
+    steps, saves mid-rollout, and pickles.)"""
 
     def __init__(self, spec: RunSpec, config: ScenarioConfig, start_steps: int = 0):
         super().__init__(spec, config)
         self.next_ckpt = (start_steps // spec.checkpoint_every + 1) * spec.checkpoint_every
 
     def _on_step(self) -> bool:
-        if self.env_steps >= self.next_ckpt:
-            self.next_ckpt += self.spec.checkpoint_every
-            save_checkpoint(self.model, self.spec.directory / "checkpoints", self.env_steps,
-                            keep=self.spec.keep_checkpoints)
         return True
+
+    def _on_rollout_start(self) -> None:
+        if self.env_steps < self.next_ckpt:
+            return
+        envs = episode_starts(self.model, self.config)
+        if envs is None and self.env_steps < self.next_ckpt + self.spec.checkpoint_every:
+            return  # mid-episode: wait for the episode boundary, up to one more period
+        self.next_ckpt = (self.env_steps // self.spec.checkpoint_every + 1) * self.spec.checkpoint_every
+        save_checkpoint(self.model, self.spec.directory / "checkpoints", self.env_steps,
+                        keep=self.spec.keep_checkpoints, envs=envs)

@@ -87,6 +87,7 @@ class UavSearchTrackEnv(ParallelEnv):
         #: The env's episode: copy 0 of its one-copy world (arrays without the copy axis).
         self.world = self._world.copy(0)
         self._seed_rng: np.random.Generator | None = None
+        self._episode_entropy: int | None = None
         self.agents: list[str] = []
         self._renderer = None
 
@@ -107,7 +108,26 @@ class UavSearchTrackEnv(ParallelEnv):
             self._seed_rng = np.random.default_rng()
         # Each reset draws its episode's entropy from the seeded stream: reset(seed=s) fixes the
         # episode and every later reset() without a seed.
-        self._world.reset([np.random.SeedSequence(first_episode_entropy(self._seed_rng))], options)
+        self._episode_entropy = first_episode_entropy(self._seed_rng)
+        self._world.reset([np.random.SeedSequence(self._episode_entropy)], options)
+        self.agents = self.possible_agents[:]
+        return self._observations(), self._infos()
+
+    def episode_start_state(self) -> dict[str, Any]:
+        """What restarts the current episode from its first step (``reset_to``): its entropy and
+        the seed stream's state after drawing it; JSON-serialisable. An episode reset with
+        ``options`` (fixed positions) is not covered."""
+        self._require_reset("episode_start_state")
+        return {"entropy": self._episode_entropy, "seed_stream": self._seed_rng.bit_generator.state}
+
+    def reset_to(self, state: dict[str, Any]):
+        """``reset`` to the first step of the episode ``state`` (from ``episode_start_state``)
+        describes, with the seed stream where it was: the next ``reset()`` draws the same episode
+        as it would have. Returns ``(observations, infos)``."""
+        self._seed_rng = np.random.default_rng()
+        self._seed_rng.bit_generator.state = state["seed_stream"]
+        self._episode_entropy = int(state["entropy"])
+        self._world.reset([np.random.SeedSequence(self._episode_entropy)], None)
         self.agents = self.possible_agents[:]
         return self._observations(), self._infos()
 

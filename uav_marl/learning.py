@@ -22,6 +22,8 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 from uav_marl import registry
 from uav_marl.config import SCENARIOS, ScenarioConfig
 from uav_marl.errors import UsageError
@@ -128,42 +130,103 @@ def make_training_env(config: ScenarioConfig, algo: str, params: TrainParams):
     return venv
 
 
-def _load_checkpoint(run_dir: Path, algo: str, venv, normalize: bool, device: str):
-    """The newest checkpoint that loads (with its normaliser when the run normalises rewards);
-    damaged ones are reported and skipped. Returns ``(model, env_steps, venv)`` or ``None``.
-    ``venv=None``: the model is loaded without an env (another run's, whose spaces may differ:
-    ``init_from_run``) and the normaliser is returned unattached."""
+def _load_sb3_checkpoint(path: Path, steps: int, algo: str, venv, normalize: bool, device: str):
+    """An SB3 ``model_*.zip`` checkpoint of an earlier release and its pickled normaliser:
+    ``(model, venv)``; raises what the files raise. ``venv=None``: the model is loaded without an
+    env and the normaliser returned unattached (``init_from_run``)."""
     import pickle
 
     from stable_baselines3.common.vec_env import VecNormalize
 
     from uav_marl.predictors import load_error
 
-    def normaliser(path):
-        if venv is not None:
-            return VecNormalize.load(path, venv.venv)
-        with open(path, "rb") as f:  # VecNormalize.load without set_venv
-            return pickle.load(f)
+    norm = path.parent / f"vecnormalize_{steps:09d}.pkl"
+    if normalize and not norm.exists():
+        raise FileNotFoundError(f"no normaliser ({norm.name})")
+    env = venv
+    if normalize:
+        try:
+            if venv is not None:
+                env = VecNormalize.load(norm, venv.venv)
+            else:
+                with open(norm, "rb") as f:  # VecNormalize.load without set_venv
+                    env = pickle.load(f)
+        except Exception as exc:  # a truncated or corrupted pickle (any error, MemoryError included)
+            raise ValueError(f"normaliser {norm.name} does not load ({load_error(exc)})") from None
+    try:
+        model = registry.get(algo).algorithm_class().load(path, env=env if venv is not None else None, device=device)
+    except Exception as exc:  # a truncated or corrupted file
+        raise ValueError(f"checkpoint {path.name} does not load ({load_error(exc)})") from None
+    return model, env
+
+
+def restore_checkpoint(model, meta: dict[str, Any], tensors: dict[str, Any]):
+    """Put a ``state_*`` checkpoint into ``model`` (freshly built for the same run): weights,
+    optimizer, SB3's step count, the normaliser's statistics and every generator; the environment
+    copies restart at the episodes the checkpoint recorded when ``learn`` resets them (SB3 resets
+    a fresh model's env first: every copy is then at an episode's first step, as at the
+    checkpoint, and the normaliser's running returns are 0 there). Returns the checkpoint's ``envs``."""
+    import random
+
+    import torch as th
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from uav_marl.vec_env import base_vec_env
+
+    model.policy.load_state_dict(tensors["policy"])
+    model.policy.optimizer.load_state_dict(tensors["optimizer"])
+    model.num_timesteps = int(meta["num_timesteps"])
+    env = model.get_env()
+    envs = meta.get("envs")
+    if isinstance(envs, list):  # every copy at an episode's first step: restart exactly there
+        base_vec_env(env).restart_at_next_reset(envs)
+    norm = meta.get("normaliser")
+    if isinstance(env, VecNormalize) and norm is not None:
+        env.ret_rms.mean, env.ret_rms.var = np.float64(norm["mean"]), np.float64(norm["var"])
+        env.ret_rms.count = float(norm["count"])
+    th.set_rng_state(tensors["torch_rng"])
+    r = meta["numpy_rng"]
+    np.random.set_state(("MT19937", np.asarray(r["keys"], dtype=np.uint32), r["pos"], r["has_gauss"],
+                         r["cached_gaussian"]))
+    version, internal, gauss = meta["python_rng"]
+    random.setstate((version, tuple(internal), gauss))
+    return envs
+
+
+def _load_checkpoint(run_dir: Path, algo: str, venv, params: TrainParams, device: str, seed: int | None = None,
+                     tensorboard: str | None = None):
+    """The newest checkpoint that loads, into a model on ``venv``: ``(model, env_steps, venv)`` or
+    ``None``. Damaged ones are reported and skipped. A ``state_*`` checkpoint is restored into a
+    model built as the run built its own (``restore_checkpoint``); an SB3 zip of an earlier
+    release still loads, and the resume says once that it is not exact."""
+    from uav_marl.runs import FRESH_ENVS, read_checkpoint
 
     for path, steps in checkpoints(run_dir / "checkpoints"):
-        norm = run_dir / "checkpoints" / f"vecnormalize_{steps:09d}.pkl"
-        if normalize and not norm.exists():
-            print(f"{run_dir.name}: checkpoint at {steps} env steps has no normaliser ({norm.name}); "
-                  "falling back to an earlier one", file=sys.stderr)
-            continue
+        if path.suffix == ".json":
+            try:
+                meta, tensors = read_checkpoint(path)
+                model = build_model(algo, venv, params, seed=seed, device=device, tensorboard_log=tensorboard)
+                envs = restore_checkpoint(model, meta, tensors)
+            except (ValueError, RuntimeError, KeyError, TypeError) as exc:
+                print(f"{run_dir.name}: checkpoint {path.name} does not load ({exc}); falling back to an earlier one",
+                      file=sys.stderr)
+                continue
+            if envs is None:
+                print(f"{run_dir.name}: checkpoint {path.name} was taken mid-episode; the environment copies start "
+                      "new episodes, so the resume is not exact", file=sys.stderr)
+            elif envs != FRESH_ENVS and not isinstance(envs, list):
+                print(f"{run_dir.name}: checkpoint {path.name} has unreadable environment states; falling back",
+                      file=sys.stderr)
+                continue
+            return model, steps, model.get_env()
         try:
-            env = normaliser(norm) if normalize else venv
-        except Exception as exc:  # a truncated or corrupted pickle (any error, MemoryError included)
-            print(f"{run_dir.name}: normaliser {norm.name} does not load ({load_error(exc)}); "
-                  "falling back to an earlier checkpoint", file=sys.stderr)
+            model, env = _load_sb3_checkpoint(path, steps, algo, venv, params.normalize_reward, device)
+        except (FileNotFoundError, ValueError) as exc:
+            print(f"{run_dir.name}: {exc}; falling back to an earlier checkpoint", file=sys.stderr)
             continue
-        try:
-            model = registry.get(algo).algorithm_class().load(path, env=env if venv is not None else None,
-                                                              device=device)
-        except Exception as exc:  # a truncated or corrupted file
-            print(f"{run_dir.name}: checkpoint {path.name} does not load ({load_error(exc)}); "
-                  "falling back to an earlier one", file=sys.stderr)
-            continue
+        print(f"{run_dir.name}: resuming from {path.name}, a checkpoint of an earlier release (SB3 zip): the "
+              "environment copies and generators start afresh, so the run continues close to, not exactly as, "
+              "an uninterrupted one", file=sys.stderr)
         return model, steps, env
     return None
 
@@ -220,7 +283,8 @@ def _train_run(spec: RunSpec, config: ScenarioConfig, params, resume: bool, prog
     from stable_baselines3.common.callbacks import CallbackList
     from tqdm import tqdm
 
-    from uav_marl.callbacks import CheckpointCallback, ProgressCallback, RolloutCurveCallback
+    from uav_marl.callbacks import CheckpointCallback, ProgressCallback, RolloutCurveCallback, episode_starts
+    from uav_marl.runs import FRESH_ENVS
 
     run_dir = spec.directory
     final_path = run_dir / "model.zip"
@@ -239,7 +303,8 @@ def _train_run(spec: RunSpec, config: ScenarioConfig, params, resume: bool, prog
 
     venv = make_training_env(config, spec.algo, params)
     start_steps = 0
-    loaded = _load_checkpoint(run_dir, spec.algo, venv, params.normalize_reward, spec.device) if resume else None
+    loaded = (_load_checkpoint(run_dir, spec.algo, venv, params, spec.device, spec.seed, spec.tensorboard)
+              if resume else None)
     if loaded is not None:
         model, start_steps, venv = loaded
         _truncate_curve(curve_path, start_steps)
@@ -255,10 +320,10 @@ def _train_run(spec: RunSpec, config: ScenarioConfig, params, resume: bool, prog
                             tensorboard_log=spec.tensorboard)
         if spec.init_from is not None:  # another run's weights are checkpoint 0 (no cloning)
             write_json(run_dir / "init.json", init_from_run(model, venv, spec.init_from, spec.algo, spec.device))
-            save_checkpoint(model, run_dir / "checkpoints", 0, keep=spec.keep_checkpoints)
+            save_checkpoint(model, run_dir / "checkpoints", 0, keep=spec.keep_checkpoints, envs=FRESH_ENVS)
         elif params.teacher is not None:  # imitation first; the clone is checkpoint 0
             write_json(run_dir / "imitation.json", warm_start(model, spec, config, params, progress))
-            save_checkpoint(model, run_dir / "checkpoints", 0, keep=spec.keep_checkpoints)
+            save_checkpoint(model, run_dir / "checkpoints", 0, keep=spec.keep_checkpoints, envs=FRESH_ENVS)
     per_rollout = params.n_envs * params.n_steps
     if not meta_path.exists():
         meta = {
@@ -307,7 +372,8 @@ def _train_run(spec: RunSpec, config: ScenarioConfig, params, resume: bool, prog
     finally:
         bar.close()
     if remaining and model.num_timesteps // n_uavs >= target:  # where a longer budget would resume
-        save_checkpoint(model, run_dir / "checkpoints", model.num_timesteps // n_uavs, keep=spec.keep_checkpoints)
+        save_checkpoint(model, run_dir / "checkpoints", model.num_timesteps // n_uavs, keep=spec.keep_checkpoints,
+                        envs=episode_starts(model, config))
     if model.num_timesteps // n_uavs < target:
         venv.close()
         raise TrainingStopped(f"{run_dir.name}: stopped by a callback at {model.num_timesteps // n_uavs} env steps")
@@ -337,7 +403,10 @@ def init_from_run(model, venv, source: str | Path, algo: str, device: str = "cpu
     the same shapes (the same observation, ``hidden``, ``channels``, ...). Returns what
     ``init.json`` records. Fine-tuning a finished run with other settings, which ``--resume``
     refuses."""
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
     from stable_baselines3.common.vec_env import VecNormalize
+
+    from uav_marl.runs import read_checkpoint
 
     source = Path(source)
     try:
@@ -355,20 +424,39 @@ def init_from_run(model, venv, source: str | Path, algo: str, device: str = "cpu
     if family(source_algo) != family(algo):
         raise UsageError(f"--init-from: {source} is a {source_algo} run, not of {algo}'s family (algorithm, "
                          "policy, centralised critic, recurrence); start from a run of the same family")
-    loaded = _load_checkpoint(source, source_algo, None, source_params.normalize_reward, device)
-    if loaded is None:
-        raise UsageError(f"--init-from: {source} has no checkpoint that loads (checkpoints/model_*.zip)")
-    source_model, steps, source_env = loaded
+    state = policy = ret_rms = None
+    for path, steps in checkpoints(source / "checkpoints"):  # the newest that loads, of either format
+        try:
+            if path.suffix == ".json":
+                meta, tensors = read_checkpoint(path)
+                policy, norm = tensors["policy"], meta.get("normaliser")
+                if norm is not None:
+                    ret_rms = RunningMeanStd(shape=())
+                    ret_rms.mean, ret_rms.var = np.float64(norm["mean"]), np.float64(norm["var"])
+                    ret_rms.count = float(norm["count"])
+            else:
+                source_model, source_env = _load_sb3_checkpoint(path, steps, source_algo, None,
+                                                                source_params.normalize_reward, device)
+                policy = source_model.policy.state_dict()
+                ret_rms = source_env.ret_rms if isinstance(source_env, VecNormalize) else None
+        except (FileNotFoundError, ValueError, KeyError) as exc:
+            print(f"--init-from: {source.name}: {exc}; falling back to an earlier checkpoint", file=sys.stderr)
+            continue
+        state = steps
+        break
+    if state is None:
+        raise UsageError(f"--init-from: {source} has no checkpoint that loads (checkpoints/state_*.json or "
+                         "model_*.zip)")
     try:
-        model.policy.load_state_dict(source_model.policy.state_dict())
+        model.policy.load_state_dict(policy)
     except RuntimeError as exc:
         first = str(exc).strip().splitlines()[:3]
         raise UsageError(f"--init-from: {source}'s network does not fit this run's (observation, hidden, "
                          f"channels, lstm_hidden must match): {' '.join(first)}") from None
-    if isinstance(venv, VecNormalize) and isinstance(source_env, VecNormalize):
-        venv.ret_rms = source_env.ret_rms
-    return {"source": str(source), "source_algo": source_algo, "source_env_steps": steps,
-            "reward_normaliser": isinstance(venv, VecNormalize) and isinstance(source_env, VecNormalize)}
+    if isinstance(venv, VecNormalize) and ret_rms is not None:
+        venv.ret_rms = ret_rms
+    return {"source": str(source), "source_algo": source_algo, "source_env_steps": state,
+            "reward_normaliser": isinstance(venv, VecNormalize) and ret_rms is not None}
 
 
 def warm_start(model, spec: RunSpec, config: ScenarioConfig, params: TrainParams, progress: bool = False) -> dict:

@@ -14,6 +14,7 @@ its fusion weights and two-hop table; the Bayes filter adds 27 and 815) and roun
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
@@ -26,6 +27,7 @@ WORLD_CELL_BYTES, WORLD_PAIR_BYTES = 64, 600
 FILTER_CELL_BYTES, FILTER_PAIR_BYTES = 32, 900
 
 
+@functools.lru_cache(maxsize=1)
 def machine_memory() -> int:
     """Bytes of memory this process may use: physical memory, or the cgroup's limit if smaller."""
     total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")

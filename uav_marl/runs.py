@@ -311,38 +311,113 @@ def append_curve(path: Path, row: dict[str, Any]) -> None:
         w.writerow({k: field(row.get(k)) for k in CURVE_FIELDS})
 
 
-def save_checkpoint(model, directory: Path, env_steps: int, keep: int | None = None) -> Path:
-    """``model_{env_steps}.zip`` (+ the reward normaliser), each written then renamed into place;
-    the normaliser first, so a checkpoint that exists always has its normaliser. ``keep``: then
+#: The checkpoint format: ``state_{env_steps}.pt`` (tensors only) beside ``state_{env_steps}.json``.
+CHECKPOINT_FORMAT = "uav-marl-checkpoint/1"
+#: ``envs`` of a checkpoint taken before the environment copies were first reset (after cloning
+#: or ``--init-from``): a resume resets them from the run's seed, as the run itself did.
+FRESH_ENVS = "fresh"
+
+
+def save_checkpoint(model, directory: Path, env_steps: int, keep: int | None = None,
+                    envs: list[dict[str, Any]] | str | None = None) -> Path:
+    """A checkpoint with everything the next rollout depends on, in no pickle: a layout change
+    of this package cannot break it, and it loads with ``torch.load(weights_only=True)`` and
+    ``json``.
+
+    ``state_{env_steps}.pt`` holds tensors: the policy's and the optimizer's state dicts and
+    torch's generator state. ``state_{env_steps}.json`` holds the rest: SB3's counters, numpy's
+    and Python's generator states, the reward normaliser's statistics, and ``envs``: each
+    environment copy's episode start (``UavVecEnv.episode_start_states``, at an episode boundary:
+    a resume from it is exact), ``FRESH_ENVS`` (before the first reset) or None (mid-episode: a
+    resume starts new episodes, not exact). Each file is written then renamed into place, the JSON
+    last: it names the ``.pt``'s SHA-256, so a checkpoint whose JSON exists is whole. ``keep``: then
     delete all but the newest ``keep`` checkpoints (small run folders that can be committed)."""
+    import hashlib
+    import io
+    import random
+
+    import torch as th
     from stable_baselines3.common.vec_env import VecNormalize
 
     directory.mkdir(parents=True, exist_ok=True)
-    path = directory / f"model_{env_steps:09d}.zip"
+    buf = io.BytesIO()
+    th.save({"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
+             "torch_rng": th.get_rng_state()}, buf)
+    data = buf.getvalue()
+    pt, js = directory / f"state_{env_steps:09d}.pt", directory / f"state_{env_steps:09d}.json"
+    tmp = directory / f".{pt.name}.tmp"
+    tmp.write_bytes(data)
+    tmp.replace(pt)
+    np_state = np.random.get_state()
     env = model.get_env()
+    normaliser = None
     if isinstance(env, VecNormalize):
-        tmp_norm = directory / f".tmp_vecnormalize_{env_steps:09d}.pkl"
-        env.save(tmp_norm)
-        tmp_norm.replace(directory / f"vecnormalize_{env_steps:09d}.pkl")
-    tmp = directory / f".tmp_model_{env_steps:09d}.zip"
-    model.save(tmp)
-    tmp.replace(path)
+        normaliser = {"mean": float(env.ret_rms.mean), "var": float(env.ret_rms.var), "count": float(env.ret_rms.count)}
+    write_json(js, {
+        "format": CHECKPOINT_FORMAT, "env_steps": int(env_steps), "num_timesteps": int(model.num_timesteps),
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "numpy_rng": {"keys": np_state[1].tolist(), "pos": int(np_state[2]), "has_gauss": int(np_state[3]),
+                      "cached_gaussian": float(np_state[4])},
+        "python_rng": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]],
+        "normaliser": normaliser, "envs": envs,
+    })
     if keep is not None:
-        for old, steps in checkpoints(directory)[keep:]:
-            old.unlink(missing_ok=True)
-            (directory / f"vecnormalize_{steps:09d}.pkl").unlink(missing_ok=True)
-    return path
+        for old, _ in checkpoints(directory)[keep:]:
+            remove_checkpoint(old)
+    return js
+
+
+def remove_checkpoint(path: Path) -> None:
+    """Delete a checkpoint of either format (the JSON or the old model zip, with its companion)."""
+    if path.suffix == ".json":
+        path.unlink(missing_ok=True)  # the JSON first: a checkpoint without it is no checkpoint
+        path.with_suffix(".pt").unlink(missing_ok=True)
+    else:
+        path.unlink(missing_ok=True)
+        steps = path.stem.split("_")[1]
+        (path.parent / f"vecnormalize_{steps}.pkl").unlink(missing_ok=True)
 
 
 def checkpoints(directory: Path) -> list[tuple[Path, int]]:
-    """The run's checkpoints, newest first."""
+    """The run's checkpoints, newest first: ``state_*.json`` (this format) and ``model_*.zip``
+    (the SB3 zips of earlier releases, which still resume, not exactly); at equal steps the new one
+    first."""
     found = []
-    for path in directory.glob("model_*.zip"):
-        try:
-            found.append((path, int(path.stem.split("_")[1])))
-        except (IndexError, ValueError):
-            continue
-    return sorted(found, key=lambda c: -c[1])
+    for pattern, rank in (("state_*.json", 1), ("model_*.zip", 0)):
+        for path in directory.glob(pattern):
+            try:
+                found.append((path, int(path.stem.split("_")[1]), rank))
+            except (IndexError, ValueError):
+                continue
+    return [(p, steps) for p, steps, _ in sorted(found, key=lambda c: (-c[1], -c[2]))]
+
+
+def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A ``state_*.json`` checkpoint and its tensors, checked: ``ValueError`` naming the file when
+    either is unreadable, of another format, or the ``.pt`` does not match the JSON's SHA-256."""
+    import hashlib
+    import io
+
+    import torch as th
+
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} does not read ({type(exc).__name__})") from None
+    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not a {CHECKPOINT_FORMAT} checkpoint")
+    pt = path.with_suffix(".pt")
+    try:
+        data = pt.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"{pt} does not read ({exc.strerror or exc})") from None
+    if hashlib.sha256(data).hexdigest() != meta.get("sha256"):
+        raise ValueError(f"{pt} does not match {path.name} (SHA-256 differs): damaged or replaced")
+    try:
+        tensors = th.load(io.BytesIO(data), weights_only=True, map_location="cpu")
+    except Exception as exc:  # damaged despite the hash (written so), or not tensors
+        raise ValueError(f"{pt} does not load ({type(exc).__name__})") from None
+    return meta, tensors
 
 
 def latest_checkpoint(directory: Path) -> tuple[Path, int] | None:

@@ -65,6 +65,8 @@ class TrainingEnv(ParallelEnv):
         self.include_state = include_state
         self._teacher = None
         self._teacher_rng = None
+        self._teacher_seed: int | None = None
+        self._restart: dict[str, Any] | None = None
         if teacher is not None:
             from uav_marl import registry
 
@@ -104,13 +106,35 @@ class TrainingEnv(ParallelEnv):
         return out
 
     def reset(self, seed=None, options=None):
-        obs, infos = self.env.reset(seed=seed, options=options)
+        restart, self._restart = self._restart, None
+        if restart is not None:  # the episode a checkpoint recorded, from its first step (seed ignored)
+            obs, infos = self.env.reset_to(restart["env"])
+        else:
+            obs, infos = self.env.reset(seed=seed, options=options)
         self._returns = np.zeros(self.config.n_uavs)
         if self._teacher is not None:  # the teacher's own randomness, seeded with the episodes
-            if seed is not None or self._teacher_rng is None:
-                self._teacher_rng = np.random.default_rng(seed)
-            self._teacher.reset(self.config, seed=int(self._teacher_rng.integers(2**63)))
+            if restart is not None:
+                self._teacher_rng = np.random.default_rng()
+                self._teacher_rng.bit_generator.state = restart["teacher_stream"]
+                self._teacher_seed = int(restart["teacher_seed"])
+            else:
+                if seed is not None or self._teacher_rng is None:
+                    self._teacher_rng = np.random.default_rng(seed)
+                self._teacher_seed = int(self._teacher_rng.integers(2**63))
+            self._teacher.reset(self.config, seed=self._teacher_seed)
         return self._dict_obs(obs, infos), infos
+
+    def episode_start_state(self) -> dict[str, Any]:
+        """What restarts this copy's current episode from its first step (JSON-serialisable): the
+        env's (``UavSearchTrackEnv.episode_start_state``) and the teacher's seed and stream."""
+        state = {"env": self.env.episode_start_state()}
+        if self._teacher is not None:
+            state.update(teacher_seed=self._teacher_seed, teacher_stream=self._teacher_rng.bit_generator.state)
+        return state
+
+    def restart_at_next_reset(self, state: dict[str, Any]) -> None:
+        """Make the next ``reset`` (whatever its seed) restart the episode ``state`` describes."""
+        self._restart = state
 
     def step(self, actions):
         obs, rewards, terms, truncs, infos = self.env.step(actions)
@@ -172,6 +196,15 @@ def sb3_vec_env(env, n_copies: int = 1, finite_horizon: bool = False) -> UavVecE
     return UavVecEnv(env, n_agents=n_agents, finite_horizon=finite_horizon)
 
 
+def base_vec_env(venv):
+    """The vec env under SB3's wrappers (``VecNormalize``, ``VecMonitor``, ...)."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    while isinstance(venv, VecEnvWrapper):
+        venv = venv.venv
+    return venv
+
+
 class UavVecEnv(VecEnv):
     """SB3 ``VecEnv`` over SuperSuit's ``ConcatVecEnv`` (see the module docstring)."""
 
@@ -221,6 +254,26 @@ class UavVecEnv(VecEnv):
                 infos[i]["TimeLimit.truncated"] = True
         self._store_masks(infos)
         return obs, np.asarray(rewards, dtype=np.float32), terms | truncs, infos
+
+    # -- checkpoints: every copy at the first step of an episode
+    def _training_envs(self) -> list[TrainingEnv]:
+        envs = [getattr(v, "par_env", None) for v in getattr(self.venv, "vec_envs", ())]
+        if not envs or not all(isinstance(e, TrainingEnv) for e in envs):
+            raise TypeError("episode start states need the training env (make_vec_env), not a user's env")
+        return envs
+
+    def episode_start_states(self) -> list[dict[str, Any]]:
+        """Each copy's ``TrainingEnv.episode_start_state`` (valid where every copy is at the first
+        step of its episode: a checkpoint at an episode boundary)."""
+        return [e.episode_start_state() for e in self._training_envs()]
+
+    def restart_at_next_reset(self, states: Sequence[dict[str, Any]]) -> None:
+        """The next ``reset`` restarts copy ``i`` at the episode ``states[i]`` describes."""
+        envs = self._training_envs()
+        if len(states) != len(envs):
+            raise ValueError(f"a checkpoint of {len(states)} environment copies cannot restart {len(envs)}")
+        for env, state in zip(envs, states):
+            env.restart_at_next_reset(state)
 
     # -- what MaskablePPO and SB3 helpers ask for
     def action_masks(self) -> np.ndarray:
