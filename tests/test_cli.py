@@ -45,7 +45,7 @@ def run_cli(*args, cwd):
     (["benchmark", "--methods", "aco", "--scales", "20x20", "--uavs", "2", "--episodes", "1", "--out-dir",
       "/proc/no/such"], "cannot write"),
     (["experiment", "fig6", "--methods", "aco", "--radii", "0", "--out", "f6"], "sensing_radius must be in"),
-    (["train", "--algo", "ippo", "--timesteps", "16", "--out", "/proc/no/such"], "cannot write or read /proc/no"),
+    (["train", "--algo", "ippo", "--timesteps", "16", "--out", "/proc/no/such"], "cannot write /proc/no"),
     (["render", "--policy", "aco", "--steps", "2", "--out", "/proc/no/such.gif"], "cannot write or read /proc/no"),
     (["experiment", "fig5", "--method", "aco", "--out", "/proc/no/such"], "cannot write or read /proc/no"),
     (["evaluate", "--method", "aco", "--episodes", "100000000", "--out", "x.csv"], "--episodes must be in 1..100000"),
@@ -160,4 +160,4 @@ def test_shipped_models_are_found_from_any_folder(tmp_path):
                      cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     summary = pd.read_csv(tmp_path / "runs" / "benchmark" / "quick" / "summary.csv")
-    assert set(summary.method) == {"random", "ippo"} and (summary[summary.method == "ippo"].runs == 5).all()
+    assert set(summary.method) == {"random", "ippo"} and (summary[summary.method == "ippo"].runs == 1).all()  # one seed

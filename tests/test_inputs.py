@@ -91,23 +91,31 @@ def test_damaged_weights_with_a_matching_hash_are_one_line_and_never_advise_unpi
 
 
 def test_a_damaged_normaliser_is_named_not_its_intact_model(tmp_path, capsys):
-    from uav_marl.learning import train
+    """A run folder of an earlier release: an intact SB3 zip beside a damaged ``vecnormalize_*.pkl``."""
+    from uav_marl.learning import _load_checkpoint, check_train_params, make_training_env, train
     from uav_marl.runs import RunSpec
 
     tiny = {"n_envs": 2, "n_steps": 8, "batch_size": 16, "n_epochs": 1, "features_dim": 16, "channels": 4,
             "hidden": 8}
     base = dict(algo="ippo", scenario="train", seed=0, out=str(tmp_path), params=tiny, eval_every=16,
-                eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=10))
+                eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=8))
     train(RunSpec(timesteps=32, **base), progress=False)
     run = tmp_path / "train__ippo__0"
+    config, params = RunSpec(timesteps=32, **base).config(), check_train_params("ippo", tiny)
+    for steps in (16, 32):  # both checkpoints as an earlier release wrote them
+        model, _, venv = _load_checkpoint(run, "ippo", make_training_env(config, "ippo", params), params, "cpu", 0)
+        model.save(run / "checkpoints" / f"model_{steps:09d}.zip")
+        venv.save(run / "checkpoints" / f"vecnormalize_{steps:09d}.pkl")
+    for p in (run / "checkpoints").glob("state_*"):
+        p.unlink()
     (run / "model.zip").unlink()
     (run / "final_eval.json").unlink()
-    norms = sorted((run / "checkpoints").glob("vecnormalize_*.pkl"))
-    norms[-1].write_bytes(b"\x80\x04" + b"\xff" * 64)  # a damaged pickle beside an intact model zip
+    (run / "checkpoints" / "vecnormalize_000000032.pkl").write_bytes(b"\x80\x04" + b"\xff" * 64)
+    capsys.readouterr()
     train(RunSpec(timesteps=32, **base), resume=True, progress=False)
     err = capsys.readouterr().err
-    assert f"normaliser {norms[-1].name} does not load" in err
-    assert "model_" not in err.split("does not load")[0].splitlines()[-1]
+    assert "normaliser vecnormalize_000000032.pkl does not load" in err
+    assert "model_000000032.zip does not load" not in err and "resuming from model_000000016.zip" in err
 
 
 def test_an_output_that_cannot_be_synced_is_refused_before_any_episode(tmp_path, monkeypatch, capsys):
@@ -196,11 +204,15 @@ def test_a_chunk_of_episodes_holds_as_many_world_copies_as_fit(monkeypatch):
                                            ({"bc_episodes": 100000, "teacher": "aco"}, "bc_episodes")])
 def test_training_sizes_that_cannot_fit_are_one_line_before_anything_is_written(tmp_path, monkeypatch, capsys,
                                                                                 params, field):
+    import collections
     import json
+    import shutil
 
     from uav_marl.memory import MEMORY_ENV
 
     monkeypatch.setenv(MEMORY_ENV, "8")
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(2**40, 2**40 - 2**33, 2**33))  # 8 GiB free
     (tmp_path / "p.json").write_text(json.dumps({"ippo": params}))
     assert main(["train", "--algo", "ippo", "--out", str(tmp_path / "runs"), "--params", str(tmp_path / "p.json")]) == 2
     err = capsys.readouterr().err.strip()
@@ -233,3 +245,19 @@ def test_a_policy_file_edited_to_another_size_is_refused_before_it_is_built(tmp_
         js.write_text(json.dumps({**info, "params": {**info["params"], "hidden": hidden}}))
         with pytest.raises(ValueError, match=match):
             load_policy(tmp_path / "seed_0.pt")
+
+
+def test_a_damaged_labelled_chunk_is_named_with_what_to_do(tmp_path):
+    import numpy as np
+
+    from uav_marl.improve import load_chunks
+
+    np.savez_compressed(tmp_path / "chunk_0.npz", a=np.arange(3))
+    (tmp_path / "chunk_8.npz").write_bytes(b"PK\x03\x04" + b"\x00" * 40)
+    with pytest.raises(ValueError, match=r"chunk_8\.npz does not load .*delete it and rerun"):
+        load_chunks(tmp_path)
+    np.savez_compressed(tmp_path / "chunk_8.npz", b=np.arange(3))
+    with pytest.raises(ValueError, match=r"chunk_8\.npz holds \['b'\]"):
+        load_chunks(tmp_path)
+    np.savez_compressed(tmp_path / "chunk_8.npz", a=np.arange(2))
+    assert load_chunks(tmp_path)["a"].tolist() == [0, 1, 2, 0, 1]

@@ -231,3 +231,25 @@ def test_a_plugin_in_the_current_folder_needs_no_pythonpath_and_no_sampler(tmp_p
     tune = subprocess.run([exe, "tune", "--method", "cwd-random", "--trials", "1", "--storage",
                            f"sqlite:///{tmp_path}/s.db"], capture_output=True, text=True, env=env, cwd=tmp_path)
     assert tune.returncode == 2 and "has no Optuna sampler" in tune.stderr and tune.stderr.count("\n") == 1
+
+
+def test_the_quick_benchmark_runs_a_fixed_set_whatever_else_is_registered(monkeypatch):
+    from uav_marl.evaluation import benchmark_tasks
+    from uav_marl.harness import available_methods
+
+    def quick():
+        return [m for m in available_methods() if registry.get(m).in_quick_benchmark]
+
+    before = quick()
+    assert {"random", "acmommt", "aco", "ippo", "mappo", "ref-bound", "mappo-fpi-aco"} <= set(before)
+    assert "mappo-tuned" not in before and "ref-indisc" not in before and "aco-filter" not in before
+    try:
+        registry.register("aco-quick-probe", variant_of="aco", defaults={"rho": 0.5})
+        flagged = registry.register("aco-quick-flagged", variant_of="aco", quick=True)
+        assert not registry.register("aco-quick-child", variant_of="aco-quick-flagged").quick  # not inherited
+        assert quick() == before + ["aco-quick-flagged"] and flagged.in_quick_benchmark
+    finally:
+        for name in ("aco-quick-probe", "aco-quick-flagged", "aco-quick-child"):
+            registry.unregister(name)
+    tasks = benchmark_tasks(["mappo"], ["20x20"], (4,), 2, 10000, {}, one_model=True)
+    assert len(tasks) == 2 and {t.model.split("/")[-1] for t in tasks} == {"seed_0.json"}

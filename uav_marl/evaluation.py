@@ -213,25 +213,31 @@ def evaluate_command(args) -> None:
 
 
 def benchmark_tasks(methods, scales, uavs, episodes, seed, params_by_method,
-                    action_modes: Sequence[str] = (DEFAULT_ACTION_MODE,)) -> list[EpisodeTask]:
+                    action_modes: Sequence[str] = (DEFAULT_ACTION_MODE,), one_model: bool = False) -> list[EpisodeTask]:
+    """Every method on every scale; learned methods with every shipped seed (``one_model``: the
+    first only, as ``benchmark --quick`` does)."""
+    def model(m):
+        return str(default_models(m)[0]) if one_model and registry.get(m).learned else None
+
     return [t for m in methods for s in scales
-            for t in method_tasks(m, s, uavs, episodes, seed, params_by_method.get(m), None, action_modes)]
+            for t in method_tasks(m, s, uavs, episodes, seed, params_by_method.get(m), model(m), action_modes)]
 
 
 def benchmark_command(args) -> None:
     _check_common(args)
     set_device(args.device)
-    methods = args.methods or available_methods()
+    quick = args.quick
+    methods = args.methods or [m for m in available_methods() if not quick or registry.get(m).in_quick_benchmark]
     params = load_params_file(args.params, methods) if args.params else {}
     for m in methods:
         if registry.get(m).learned and not default_models(m):
             raise HarnessError(f"no shipped model for {m}; train one with 'uav-marl train --algo {m} --ship'")
         cached_predictor(m, params.get(m), None)  # fail early: bad params, unreadable model
-    quick = args.quick
     uavs = args.uavs or ((4, 8) if quick else PAPER_UAVS)
     episodes = args.episodes or (2 if quick else PAPER_EPISODES)
     out_dir = Path(args.out_dir or ("runs/benchmark/quick" if quick else "runs/benchmark"))
-    tasks = benchmark_tasks(methods, args.scales, uavs, episodes, args.seed, params, args.action_modes)
+    tasks = benchmark_tasks(methods, args.scales, uavs, episodes, args.seed, params, args.action_modes,
+                            one_model=quick)
     episodes_csv = out_dir / "episodes.csv"
     start = time.perf_counter()
     ran = run_tasks(tasks, episodes_csv, jobs=args.jobs, desc="benchmark", scheduler=getattr(args, "scheduler", None))
@@ -283,7 +289,9 @@ def add_commands(sub) -> None:
     b = sub.add_parser("benchmark", help="the paper's Fig. 7 / Table 4 grid for every available method",
                        description="The paper's Fig. 7 / Table 4 grid: every method, three scales, 4-10 UAVs.",
                        epilog="example: uav-marl benchmark --quick --out-dir my_bench")
-    b.add_argument("--quick", action="store_true", help="a small version (2 UAV counts, 2 episodes)")
+    b.add_argument("--quick", action="store_true",
+                   help="a small version of fixed cost: 2 UAV counts, 2 episodes, one shipped seed, and only the "
+                        "methods of their own, the flagged best variants and references (registry 'quick')")
     b.add_argument("--methods", nargs="+", default=None, choices=methods,
                    help="default: every heuristic and every learned method with shipped models")
     b.add_argument("--scales", nargs="+", default=list(PAPER_SCALES), choices=list(SCENARIOS),

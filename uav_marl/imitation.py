@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -43,7 +44,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from uav_marl import registry
 from uav_marl.config import ScenarioConfig
 from uav_marl.grid import observation_channels
-from uav_marl.memory import check_fits
+from uav_marl.memory import check_fits, gib
 from uav_marl.policies import CRITIC_PREFIXES
 from uav_marl.rollout import DEFAULT_BATCH, run_episodes
 
@@ -82,21 +83,39 @@ class Demonstrations:
 
 
 def demonstration_bytes(config: ScenarioConfig, episodes: int) -> float:
-    """What ``episodes`` demonstrations hold in memory: each UAV step's float32 window, int8 mask
-    and int64 action, twice over (the per-batch parts and their concatenation)."""
+    """What ``episodes`` demonstrations hold: each UAV step's float32 window, int8 mask and int64
+    action (in memory, or on disk when streamed)."""
     per_step = 4 * observation_channels(config) * config.obs_size ** 2 + 9 + 8
-    return 2.0 * episodes * config.max_steps * config.n_uavs * per_step
+    return float(episodes) * config.max_steps * config.n_uavs * per_step
 
 
-def check_demonstrations(config: ScenarioConfig, episodes: int) -> None:
-    check_fits(demonstration_bytes(config, episodes), "bc_episodes",
-               f"{episodes:,} demonstration episodes of {config.max_steps} steps x {config.n_uavs} UAVs kept in memory")
+def check_demonstrations(config: ScenarioConfig, episodes: int, folder: Path | None = None) -> None:
+    """Refuse demonstrations that cannot be held: in memory (``folder=None``, the memory budget) or
+    on the disk of ``folder`` (its free space), naming ``bc_episodes``."""
+    nbytes = demonstration_bytes(config, episodes)
+    what = f"{episodes:,} demonstration episodes of {config.max_steps} steps x {config.n_uavs} UAVs"
+    if folder is None:
+        check_fits(nbytes, "bc_episodes", f"{what} kept in memory")
+        return
+    import shutil
+
+    probe = Path(folder)
+    while not probe.exists():
+        probe = probe.parent
+    free = shutil.disk_usage(probe).free
+    if nbytes > 0.9 * free:
+        raise ValueError(f"bc_episodes: {what} need about {gib(nbytes)} on disk, more than the {gib(free)} free "
+                         f"under {probe}")
 
 
 def collect_demonstrations(teacher: str, config: ScenarioConfig, seeds: Sequence[int],
                            params: dict[str, Any] | None = None, batch: int = DEFAULT_BATCH,
-                           progress: bool = False) -> Demonstrations:
-    """The heuristic ``teacher`` (its ``params``) on the episodes ``seeds`` of ``config``, recorded."""
+                           progress: bool = False, folder: Path | None = None) -> Demonstrations:
+    """The heuristic ``teacher`` (its ``params``) on the episodes ``seeds`` of ``config``, recorded.
+
+    The arrays are allocated once, whole, and filled a batch of episodes at a time; with ``folder``
+    they are files there (``.npy``, memory-mapped: what is in memory is one batch), so a
+    demonstration set is bounded by the disk, not the memory."""
     from tqdm import tqdm
 
     spec = registry.get(teacher)
@@ -104,25 +123,41 @@ def collect_demonstrations(teacher: str, config: ScenarioConfig, seeds: Sequence
         raise ValueError(f"teacher must be a heuristic, got the learned method {teacher!r}")
     if not seeds:
         raise ValueError("collect_demonstrations needs at least one seed")
-    check_demonstrations(config, len(seeds))
+    check_demonstrations(config, len(seeds), folder)
     predictor = spec.make_predictor(params)
     started = time.perf_counter()
-    obs_parts, mask_parts, action_parts, rows = [], [], [], []
     seeds = [int(s) for s in seeds]
-    chunks = [seeds[i : i + batch] for i in range(0, len(seeds), batch)]
-    for chunk in tqdm(chunks, desc=f"demonstrations ({teacher})", unit="batch", disable=not progress):
-        steps: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    c = config
+    lead = (len(seeds), c.max_steps, c.n_uavs)
+    shapes = {"observations": ((*lead, observation_channels(c), c.obs_size, c.obs_size), np.float32),
+              "masks": ((*lead, 9), np.int8), "actions": (lead, np.int64)}
+    if folder is None:
+        arrays = {k: np.empty(shape, dtype) for k, (shape, dtype) in shapes.items()}
+    else:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        arrays = {k: np.lib.format.open_memmap(Path(folder) / f"{k}.npy", mode="w+", dtype=dtype, shape=shape)
+                  for k, (shape, dtype) in shapes.items()}
+    rows = []
+    for first in tqdm(range(0, len(seeds), batch), desc=f"demonstrations ({teacher})", unit="batch",
+                      disable=not progress):
+        chunk = seeds[first : first + batch]
+        b = slice(first, first + len(chunk))
+        t = [0]
 
-        def record(world, obs, actions, steps=steps):
-            steps.append((obs.copy(), world.masks.astype(np.int8), actions.copy()))
+        def record(world, obs, actions, t=t, b=b):  # step t of every episode of the batch
+            arrays["observations"][b, t[0]] = obs
+            arrays["masks"][b, t[0]] = world.masks
+            arrays["actions"][b, t[0]] = actions
+            t[0] += 1
 
         rows += run_episodes(predictor, config, chunk, method=teacher, batch=len(chunk), on_batch_step=record)
-        # steps: T entries of (B, n, ...) -> (B, T, n, ...)
-        obs_parts.append(np.stack([s[0] for s in steps], axis=1))
-        mask_parts.append(np.stack([s[1] for s in steps], axis=1))
-        action_parts.append(np.stack([s[2] for s in steps], axis=1).astype(np.int64))
-    return Demonstrations(teacher, seeds, np.concatenate(obs_parts), np.concatenate(mask_parts),
-                          np.concatenate(action_parts), rows, time.perf_counter() - started)
+        if t[0] != c.max_steps:
+            raise RuntimeError(f"demonstrations: {t[0]} steps recorded, not max_steps = {c.max_steps}")
+    if folder is not None:
+        for a in arrays.values():
+            a.flush()
+    return Demonstrations(teacher, seeds, arrays["observations"], arrays["masks"], arrays["actions"], rows,
+                          time.perf_counter() - started)
 
 
 # ---------------------------------------------------------------------------------- cloning
@@ -165,35 +200,42 @@ def clone(policy, demos: Demonstrations, epochs: int = 8, batch_size: int = 512,
     n_episodes = len(demos)
     held = min(max(1, int(round(n_episodes * validation))), n_episodes - 1) if n_episodes > 1 and validation > 0 else 0
     split = n_episodes - held
-    o, m, a = demos.observations, demos.masks, demos.actions
-    if recurrent:  # (E, T, n, ...) -> (E, n, T, ...): one sequence per UAV episode
-        o, m, a = (np.moveaxis(x, 2, 1) for x in (o, m, a))
-    lead = 3  # (E, n, T) or (E, T, n): flattened into items, sequence-major when recurrent
+    o, m, a = demos.observations, demos.masks, demos.actions  # (E, T, n, ...): in memory or memory-mapped
+    T, n = a.shape[1], a.shape[2]
+    # Items: one transition (e, t, i) each, or (recurrent) one UAV episode (e, i), sequence-major;
+    # a minibatch is gathered from the arrays as it is needed, so none is copied whole.
+    per_item = T if recurrent else 1
 
-    def flat(x, rows, dtype=th.float32):
-        return th.as_tensor(x[rows].reshape(-1, *x.shape[lead:]), dtype=dtype, device=device)
+    def gather(first_episode: int, chosen: np.ndarray):
+        if recurrent:
+            e, i = np.divmod(chosen, n)
+            index = (first_episode + e[:, None], np.arange(T)[None, :], i[:, None])
+        else:
+            e, t, i = np.unravel_index(chosen, (len(o), T, n))
+            index = (first_episode + e, t, i)
+        x, mk, ac = o[index], m[index], a[index]
+        return (th.as_tensor(x.reshape(-1, *x.shape[-3:]), dtype=th.float32, device=device),
+                th.as_tensor(mk.reshape(-1, mk.shape[-1]), dtype=th.float32, device=device),
+                th.as_tensor(ac.reshape(-1), dtype=th.long, device=device))
 
-    train_rows, val_rows = np.arange(split), np.arange(split, n_episodes)
-    X, M, A = flat(o, train_rows), flat(m, train_rows), flat(a, train_rows, th.long)
-    steps = o.shape[2] if recurrent else 1  # transitions per item (a whole UAV episode when recurrent)
+    steps = T if recurrent else 1  # transitions per item (a whole UAV episode when recurrent)
     per_batch = max(1, batch_size // steps)
-    items = len(X) // steps
-    val_sequences = len(val_rows) * o.shape[1] if recurrent else None
+    items = split * n * (1 if recurrent else T)
+    val_items = held * n * (1 if recurrent else T)
     optimizer = th.optim.Adam(policy.parameters(), lr=learning_rate)
     generator = th.Generator().manual_seed(int(seed))
     history = []
     policy.set_training_mode(True)
     bar = tqdm(range(epochs), desc="behaviour cloning", unit="epoch", disable=not progress)
     for epoch in bar:
-        order = th.randperm(items, generator=generator)
+        order = th.randperm(items, generator=generator).numpy()
         total, count = 0.0, 0
         for first in range(0, items, per_batch):
-            chosen = order[first : first + per_batch]
+            X, M, A = gather(0, order[first : first + per_batch])
             if recurrent:
-                index = (chosen[:, None] * steps + th.arange(steps)[None, :]).flatten()
-                logp, _ = _log_probs(policy, X[index], M[index], A[index], sequences=len(chosen))
+                logp, _ = _log_probs(policy, X, M, A, sequences=len(X) // per_item)
             else:
-                logp, _ = _log_probs(policy, X[chosen], M[chosen], A[chosen])
+                logp, _ = _log_probs(policy, X, M, A)
             loss = -logp.mean()
             optimizer.zero_grad()
             loss.backward()
@@ -202,8 +244,7 @@ def clone(policy, demos: Demonstrations, epochs: int = 8, batch_size: int = 512,
             count += len(logp)
         row = {"epoch": epoch + 1, "train_loss": total / max(count, 1)}
         if held:
-            row.update(_validate(policy, flat(o, val_rows), flat(m, val_rows), flat(a, val_rows, th.long),
-                                 val_sequences))
+            row.update(_validate(policy, lambda chosen: gather(split, chosen), val_items, recurrent, T))
         history.append(row)
         bar.set_postfix({k: round(v, 3) for k, v in row.items() if k != "epoch"}, refresh=False)
     policy.set_training_mode(False)
@@ -213,17 +254,18 @@ def clone(policy, demos: Demonstrations, epochs: int = 8, batch_size: int = 512,
             **{k: v for k, v in history[-1].items() if k != "epoch"}}
 
 
-def _validate(policy, obs, masks, actions, sequences: int | None) -> dict[str, float]:
+def _validate(policy, gather, items: int, recurrent: bool, steps: int) -> dict[str, float]:
+    """Loss and accuracy on the held-out items, gathered a chunk at a time (8,192 transitions; all
+    the sequences at once for a recurrent policy where they fit in 8,192 x 64, as they always did)."""
+    chunk = max(1, (8192 * 64) // steps) if recurrent else 8192
     with th.no_grad():
-        chunk = 8192 if sequences is None else None
-        if chunk is None:
-            logp, probs = _log_probs(policy, obs, masks, actions, sequences=sequences)
-        else:
-            parts = [_log_probs(policy, obs[i : i + chunk], masks[i : i + chunk], actions[i : i + chunk])
-                     for i in range(0, len(obs), chunk)]
-            logp, probs = th.cat([p[0] for p in parts]), th.cat([p[1] for p in parts])
-        accuracy = (probs.argmax(dim=1) == actions).float().mean()
-    return {"val_loss": float(-logp.mean()), "val_accuracy": float(accuracy)}
+        parts = []
+        for first in range(0, items, chunk):
+            obs, masks, actions = gather(np.arange(first, min(first + chunk, items)))
+            logp, probs = _log_probs(policy, obs, masks, actions, sequences=len(obs) // steps if recurrent else None)
+            parts.append((logp, (probs.argmax(dim=1) == actions).float()))
+        logp, right = th.cat([p[0] for p in parts]), th.cat([p[1] for p in parts])
+    return {"val_loss": float(-logp.mean()), "val_accuracy": float(right.mean())}
 
 
 # ---------------------------------------------------------------------------------- RL safeguards

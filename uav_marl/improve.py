@@ -151,7 +151,18 @@ def load_chunks(folder: Path) -> dict:
     files = sorted(Path(folder).glob("chunk_*[0-9].npz"), key=lambda f: int(f.stem.split("_")[1]))
     if not files:
         raise FileNotFoundError(f"no labelled chunks in {folder}: label first")
-    parts = [dict(np.load(f)) for f in files]
+    parts = []
+    for f in files:
+        try:
+            with np.load(f) as data:  # allow_pickle stays False: arrays only
+                parts.append(dict(data))
+        except Exception as exc:  # a damaged or truncated chunk (written atomically, so not by us)
+            raise ValueError(f"labelled chunk {f} does not load ({type(exc).__name__}); delete it and rerun to "
+                             "label it again") from None
+    keys = set(parts[0])
+    for f, part in zip(files, parts):
+        if set(part) != keys:
+            raise ValueError(f"labelled chunk {f} holds {sorted(part)}, not {sorted(keys)}; delete it and rerun")
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 

@@ -71,10 +71,11 @@ def build_model(algo: str, venv, params: TrainParams, seed: int | None = None, v
     )
 
 
-def check_training_size(algo: str, config: ScenarioConfig, params: TrainParams) -> int:
+def check_training_size(algo: str, config: ScenarioConfig, params: TrainParams, run_folder: Path | None = None) -> int:
     """Refuse, before anything is allocated, a run whose environment copies, rollout buffer,
     network (with its gradients and Adam's two moments) or minibatch would not fit the memory
-    budget (``uav_marl.memory``), naming the field. Returns the estimated bytes."""
+    budget (``uav_marl.memory``), or whose demonstrations would not fit the disk of ``run_folder``
+    (where they are streamed; None: in memory), naming the field. Returns the estimated bytes."""
     import math
 
     from gymnasium import spaces
@@ -88,7 +89,7 @@ def check_training_size(algo: str, config: ScenarioConfig, params: TrainParams) 
     if p.teacher is not None:
         from uav_marl.imitation import check_demonstrations
 
-        check_demonstrations(c, p.bc_episodes)
+        check_demonstrations(c, p.bc_episodes, folder=run_folder)
     filtered = c.belief_filter != "none"
     check_world(c.n_uavs, c.width, c.height, filtered, copies=p.n_envs, copies_field="TrainParams.n_envs")
     space = training_observation_space(c, spec.centralised, p.distills)
@@ -266,7 +267,7 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
                          "(--teacher HEURISTIC)")
     config = spec.config()
     try:
-        check_training_size(spec.algo, config, params)
+        check_training_size(spec.algo, config, params, run_folder=spec.directory)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     run_dir = spec.directory
@@ -459,17 +460,29 @@ def init_from_run(model, venv, source: str | Path, algo: str, device: str = "cpu
             "reward_normaliser": isinstance(venv, VecNormalize) and ret_rms is not None}
 
 
+#: The run folder's subfolder of streamed demonstrations while they are cloned.
+DEMOS_FOLDER = ".demonstrations"
+
+
 def warm_start(model, spec: RunSpec, config: ScenarioConfig, params: TrainParams, progress: bool = False) -> dict:
     """Behaviour cloning of ``model.policy`` on ``params.bc_episodes`` demonstrations of
     ``params.teacher`` (``uav_marl.imitation``); returns what ``imitation.json`` records."""
+    import shutil
+
     from uav_marl.imitation import clone, collect_demonstrations, demo_seeds
 
     seeds = demo_seeds(spec.seed, params.bc_episodes)
-    demos = collect_demonstrations(params.teacher, config, seeds, progress=progress)
-    stats = clone(model.policy, demos, params.bc_epochs, params.bc_batch_size, params.bc_learning_rate,
-                  seed=spec.seed, progress=progress)
-    return {"teacher": params.teacher, "demo_seeds": [seeds[0], seeds[-1]], "demo_seconds": demos.seconds,
-            "teacher_on_demos": demos.summary(), "clone": stats}
+    folder = spec.directory / DEMOS_FOLDER  # streamed to disk, deleted once cloned (the clone is checkpoint 0)
+    try:
+        demos = collect_demonstrations(params.teacher, config, seeds, progress=progress, folder=folder)
+        stats = clone(model.policy, demos, params.bc_epochs, params.bc_batch_size, params.bc_learning_rate,
+                      seed=spec.seed, progress=progress)
+        record = {"teacher": params.teacher, "demo_seeds": [seeds[0], seeds[-1]], "demo_seconds": demos.seconds,
+                  "teacher_on_demos": demos.summary(), "clone": stats}
+        del demos  # the memory maps, before their files go
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return record
 
 
 def teacher_curve_row(teacher: str, config: ScenarioConfig, seeds: Sequence[int], curve_path: Path) -> dict:

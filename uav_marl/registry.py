@@ -79,6 +79,8 @@ class MethodSpec:
         timesteps: learned: the default training budget in environment steps of ``uav-marl train``
             (``None``: 100,000, the paper's; 0: imitation only, for a method with a teacher).
         description: one line for ``--help`` and the README.
+        quick: in ``benchmark --quick`` although a variant or a reference (the flagged best
+            variants and the references that bound the tables; never inherited by a variant).
     """
 
     name: str
@@ -96,6 +98,13 @@ class MethodSpec:
     cost: float = 1.0
     timesteps: int | None = None
     description: str = ""
+    quick: bool = False
+
+    @property
+    def in_quick_benchmark(self) -> bool:
+        """``benchmark --quick`` runs the methods of their own (no variants) but the references,
+        and every method flagged ``quick``: a fixed set, whatever else is registered."""
+        return self.quick or (self.variant_of is None and self.kind != "reference")
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or any(c in self.name for c in " ,/\\:"):
@@ -213,7 +222,8 @@ def register(name: str, **fields: Any) -> MethodSpec:
         base = get(base_name)
         fields["defaults"] = {**base.defaults, **dict(fields.get("defaults") or {})}
         fields["overrides"] = {**base.overrides, **dict(fields.get("overrides") or {})}
-        fields = {**{f.name: getattr(base, f.name) for f in dataclasses.fields(MethodSpec) if f.name != "name"},
+        fields = {**{f.name: getattr(base, f.name) for f in dataclasses.fields(MethodSpec)
+                     if f.name not in ("name", "quick")},
                   "description": f"variant of {base_name}", **fields}
     spec = MethodSpec(name=name, **fields)
     REGISTRY[name] = spec
@@ -318,7 +328,7 @@ _REFERENCES = (
 )
 for _name, _cls, _params, _defaults, _text in _REFERENCES:
     register(_name, kind="reference", predictor=f"baselines.references:{_cls}", params=_params, defaults=_defaults,
-             description=_text)
+             description=_text, quick=_name in ("ref-truth", "ref-bound"))
 
 _PPO = "stable_baselines3:PPO"
 _RPPO = "sb3_contrib:RecurrentPPO"
@@ -429,7 +439,7 @@ register("mappo-dagger-kick-aco-clock", variant_of="mappo-dagger-aco", defaults=
 # branched worlds (``uav_marl.improve``): 400 labelled episodes, the exploration gain weighted 0.6,
 # tau 0.2 (the pilot ``pilot-fpi``'s settings, fixed on seed 0's validation episodes; results/kickstart).
 register("mappo-fpi-aco", variant_of="mappo-dagger-aco", defaults={**DAGGER, "improve_episodes": 400},
-         cost=5.0,
+         cost=5.0, quick=True,
          description="mappo-dagger-aco, then one soft policy-iteration step on a critic fitted on branched "
                      "worlds, merged exactly into a policy of twice the width (beyond the paper)")
 
@@ -439,7 +449,7 @@ register("mappo-fpi-aco", variant_of="mappo-dagger-aco", defaults={**DAGGER, "im
 # no RL. 3 shipped seeds; on the ceiling seeds 0.729 / 0.945 against its teacher's 0.737 / 0.949
 # (``results/ceiling/README.md``).
 register("mappo-bc-planner", variant_of="mappo-bc-aco", defaults={"teacher": "planner-filter", "bc_episodes": 320},
-         overrides={"belief_filter": "local", "obs_filter": True, "obs_clock": True, "obs_size": 11},
+         quick=True, overrides={"belief_filter": "local", "obs_filter": True, "obs_clock": True, "obs_size": 11},
          description="mappo-tuned's policy cloned on planner-filter's demonstrations, observing the filtered "
                      "belief and the clock, no RL (beyond the paper)")
 # mappo-dagger-aco's DAgger on planner-filter: the learner acts, planner-filter labels its states,
