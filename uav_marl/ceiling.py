@@ -84,12 +84,14 @@ def _labelled(df):
     return df
 
 
-def training_table(rows, summary) -> list[str]:
-    """Per method on the training scenario: reads, rates, headroom closed, paired differences."""
+def training_table(rows, summary, focus: str = "planner-filter") -> list[str]:
+    """Per method on the training scenario: reads, rates, headroom closed, paired differences
+    against A-CMOMMT, ACO and ``focus`` (the best-observing heuristic) where it was run."""
     from uav_marl.stats import markdown_table
 
     rows, s = _labelled(rows), _labelled(summary)
     by = {r.label: r for _, r in s.iterrows()}
+    others = (*PAPER_HEURISTICS, focus) if focus in by else PAPER_HEURISTICS
     bound = by.get("ref-bound")
     floor = by.get("random")
     order = sorted(by, key=lambda lab: (not registry.get(by[lab].method).reference,
@@ -106,19 +108,20 @@ def training_table(rows, summary) -> list[str]:
             cells.append(_fmt((r[f"{OBSERVATION_RATE}_mean"] - floor[f"{OBSERVATION_RATE}_mean"]) / span, 2))
         else:
             cells.append("-")
-        for other in PAPER_HEURISTICS:
+        for other in others:
             for metric in RATES:
                 cells.append("-" if lab == other or other not in by or lab == "ref-bound"
                              else _diff_cell(_paired(rows, lab, other, metric)))
         table.append(cells)
     header = ["method", "reads", "episodes", "observation rate", "exploration rate", "headroom closed",
-              *[f"{'obs.' if m == OBSERVATION_RATE else 'expl.'} - {o}" for o in PAPER_HEURISTICS for m in RATES]]
+              *[f"{'obs.' if m == OBSERVATION_RATE else 'expl.'} - {o}" for o in others for m in RATES]]
     return markdown_table(table, header)
 
 
-def fig7_verdicts(rows) -> list[dict]:
+def fig7_verdicts(rows, focus: str | None = None) -> list[dict]:
     """Per contender (no reference) and Fig. 7 point: its paired differences against A-CMOMMT and ACO
-    on both rates; ``above``: every interval above 0, ``at_or_above``: every mean difference >= 0."""
+    on both rates; ``above``: every interval above 0, ``at_or_above``: every mean difference >= 0;
+    the same against ``focus`` too (``focus_at_or_above``, ``focus_above``; the focus itself: None)."""
     rows = _labelled(rows)
     out = []
     labels = [lab for lab in dict.fromkeys(rows.label) if not registry.get(lab.split(" [")[0]).reference]
@@ -127,9 +130,15 @@ def fig7_verdicts(rows) -> list[dict]:
             if lab in PAPER_HEURISTICS or lab not in set(g.label):
                 continue
             diffs = {(o, m): _paired(g, lab, o, m) for o in PAPER_HEURISTICS if o in set(g.label) for m in RATES}
-            out.append({"scenario": scale, "n_uavs": int(n), "label": lab, "diffs": diffs,
-                        "above": all(d["ci_low"] > 0 for d in diffs.values()),
-                        "at_or_above": all(d["difference"] >= 0 for d in diffs.values())})
+            verdict = {"scenario": scale, "n_uavs": int(n), "label": lab, "diffs": diffs,
+                       "above": all(d["ci_low"] > 0 for d in diffs.values()),
+                       "at_or_above": all(d["difference"] >= 0 for d in diffs.values()),
+                       "focus_above": None, "focus_at_or_above": None}
+            if focus is not None and focus in set(g.label) and lab != focus:
+                against = [_paired(g, lab, focus, m) for m in RATES]
+                verdict["focus_above"] = verdict["above"] and all(d["ci_low"] > 0 for d in against)
+                verdict["focus_at_or_above"] = verdict["at_or_above"] and all(d["difference"] >= 0 for d in against)
+            out.append(verdict)
     return out
 
 
@@ -141,7 +150,7 @@ def fig7_tables(rows, summary, focus: str = "planner-filter") -> list[str]:
     s = _labelled(summary)
     show = [lab for lab in ("ref-bound", "ref-truth", "ref-indisc", "ref-indisc-m0", focus, *PAPER_HEURISTICS)
             if lab in set(s.label)]
-    verdicts = fig7_verdicts(rows)
+    verdicts = fig7_verdicts(rows, focus)
     table = []
     for (scale, n), g in s.groupby(["scenario", "n_uavs"], sort=True):
         by = {r.label: r for _, r in g.iterrows()}
@@ -160,15 +169,24 @@ def fig7_tables(rows, summary, focus: str = "planner-filter") -> list[str]:
                                    *[f"{focus} - {o}: obs. / expl." for o in PAPER_HEURISTICS]])
     counts = {}
     for v in verdicts:
-        c = counts.setdefault(v["label"], [0, 0, 0])
+        c = counts.setdefault(v["label"], [0, 0, 0, 0, 0])
         c[0] += v["above"]
         c[1] += v["at_or_above"]
         c[2] += 1
+        c[3] += bool(v["focus_at_or_above"])
+        c[4] += bool(v["focus_above"])
     lines += ["", "Per contender, the Fig. 7 points where it is at or above both A-CMOMMT and ACO on both rates "
-              "(paired by seed): every mean difference >= 0, and every 95% interval above 0:", ""]
-    lines += markdown_table([[lab, f"{c[1]} / {c[2]}", f"{c[0]} / {c[2]}"] for lab, c in
+              f"(paired by seed): every mean difference >= 0, and every 95% interval above 0; then the same "
+              f"against {focus} as well:", ""]
+
+    def versus_focus(lab, c, k):
+        return "-" if lab == focus else f"{c[k]} / {c[2]}"
+
+    lines += markdown_table([[lab, f"{c[1]} / {c[2]}", f"{c[0]} / {c[2]}", versus_focus(lab, c, 3),
+                              versus_focus(lab, c, 4)] for lab, c in
                              sorted(counts.items(), key=lambda kv: (-kv[1][1], -kv[1][0]))],
-                            ["method", "at or above (means)", "above (intervals)"])
+                            ["method", "at or above (means)", "above (intervals)", f"and {focus} (means)",
+                             f"and {focus} (intervals)"])
     return lines
 
 
@@ -206,7 +224,8 @@ def ceiling_section(root: Path) -> list[str]:
         return lines + ["Not run yet (`uav-marl experiment ceiling --out results/ceiling`).", ""]
     lines += ["Training scenario, seeds no tuning has seen. References (`ref-*`) read the truth and are not "
               "contenders; headroom closed = (method - random) / (ref-bound - random) on the observation rate; "
-              "differences against A-CMOMMT and ACO are paired by episode seed, mean [95% bootstrap interval].", ""]
+              "differences against A-CMOMMT, ACO and planner-filter (the best-observing heuristic) are paired "
+              "by episode seed, mean [95% bootstrap interval].", ""]
     lines += training_table(read_rows(train / "episodes.csv"), pd.read_csv(train / "summary.csv"))
     lines += ["", "Fig. 7's twelve points with the references: [ceiling/tables.md](ceiling/tables.md), "
               "![Fig. 7 with the references](ceiling/fig7/fig7.png)", ""]

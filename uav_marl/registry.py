@@ -458,6 +458,11 @@ register("mappo-dagger-planner", variant_of="mappo-bc-planner", defaults={**DAGG
          timesteps=100_000, cost=1.5, sampler="tuning.samplers:sample_dagger_params",
          description="mappo-bc-planner, then DAgger on planner-filter's actions in the learner's own states "
                      "(beyond the paper)")
+# mappo-dagger-planner, then mappo-fpi-aco's soft policy-iteration step on a critic fitted on branched
+# worlds (uav_marl.improve), with mappo-fpi-aco's settings.
+register("mappo-fpi-planner", variant_of="mappo-dagger-planner", defaults={"improve_episodes": 400}, cost=5.0,
+         description="mappo-dagger-planner, then one soft policy-iteration step on a critic fitted on branched "
+                     "worlds (beyond the paper)")
 
 
 class PluginError(ImportError):
