@@ -644,3 +644,18 @@ def test_an_sb3_checkpoint_of_an_earlier_release_still_resumes_and_says_so_once(
     err = capsys.readouterr().err
     assert err.count("a checkpoint of an earlier release") == 1 and "not exactly" in err
     assert (run / "final_eval.json").exists() and (run / "checkpoints" / "state_000000048.json").exists()
+
+
+def test_a_committed_run_folder_without_its_sb3_zip_resumes_as_finished(capsys):
+    """results/ceiling/runs keeps no pickle: the policy and the last checkpoint say it is finished."""
+    from pathlib import Path
+
+    from uav_marl.cli import main
+
+    out = Path(__file__).resolve().parents[1] / "results" / "ceiling" / "runs"
+    run = out / "train__mappo-dagger-planner__0"
+    before = sorted(p.name for p in run.rglob("*"))
+    assert "model.zip" not in before and "state_000100000.pt" in before
+    assert main(["train", "--algo", "mappo-dagger-planner", "--seed", "0", "--out", str(out), "--resume"]) == 0
+    assert "already finished" in capsys.readouterr().out
+    assert sorted(p.name for p in run.rglob("*")) == before  # nothing written

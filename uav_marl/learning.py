@@ -295,7 +295,10 @@ def _train_run(spec: RunSpec, config: ScenarioConfig, params, resume: bool, prog
         raise UsageError(f"{run_dir} exists; pass --resume to continue it or choose another --out/--seed")
     if resume and meta_path.exists():
         spec = _check_same_run(meta_path, spec, params)
-    if resume and final_path.exists() and (run_dir / "final_eval.json").exists():
+    # Finished: the final evaluation and the model, as SB3's zip or (a committed run folder, which
+    # keeps no pickle) the shipped-format policy.
+    finished = final_path.exists() or (run_dir / "policy.json").exists()
+    if resume and finished and (run_dir / "final_eval.json").exists():
         # (a run extended to a larger budget by ``_check_same_run`` has its final evaluation set aside)
         print(f"{run_dir}: already finished")
         return json.loads((run_dir / "final_eval.json").read_text())
