@@ -165,6 +165,8 @@ def test_a_run_folder_has_one_writer_and_a_stale_lock_is_taken_over(tmp_path, ca
     lock_path.write_text(json.dumps({"pid": 999999, "host": "gone", "command": "uav-marl train"}))  # stale
     assert main(args) == 0
     assert (tmp_path / "train__ippo__0" / "final_eval.json").exists() and not lock_path.exists()
+    commit = json.loads((tmp_path / "train__ippo__0" / "run.json").read_text())["commit"]  # the code's commit
+    assert commit is None or len(commit.split("+")[0]) == 40
 
 
 def test_sizes_are_bounded_by_the_memory_budget_not_fixed_maxima(monkeypatch):

@@ -338,7 +338,7 @@ def _train_run(spec: RunSpec, config: ScenarioConfig, params, resume: bool, prog
             "eval_modes": list(spec.eval_modes), **{name: getattr(spec, name) for name in CADENCE_DEFAULTS},
             "init_from": spec.init_from, "keep_checkpoints": spec.keep_checkpoints, "device": str(model.device),
             "config": config.to_dict(), "params": dataclasses.asdict(params),
-            "command_line": command_line or shlex.join(sys.argv), "versions": _versions(),
+            "command_line": command_line or shlex.join(sys.argv), "versions": _versions(), "commit": code_commit(),
         }
         write_json(meta_path, meta)
 
@@ -602,6 +602,23 @@ def _truncate_curve(path: Path, env_steps: int) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     df.to_csv(tmp, index=False, lineterminator="\n")
     tmp.replace(path)
+
+
+def code_commit() -> str | None:
+    """The git commit of this package's code (``+dirty`` with uncommitted changes to tracked
+    files), or None outside a git checkout: each run record says which code produced it."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        if head.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "uav_marl", "baselines",
+                                "tuning"], cwd=root, capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
 
 
 def _versions() -> dict[str, str]:
