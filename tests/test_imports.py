@@ -11,6 +11,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: Layer of each module of the suite; a module may import only strictly lower layers.
 LAYERS = {
     "uav_marl.errors": 0, "uav_marl.paths": 0, "uav_marl.threads": 0, "uav_marl.locks": 0, "uav_marl.memory": 0,
+    "uav_marl.seeds": 0,
     "uav_marl.config": 1,
     "uav_marl.registry": 2,
     "uav_marl.belief": 3, "uav_marl.rewards": 3, "uav_marl.metrics": 3,

@@ -33,7 +33,7 @@ from optuna.trial import TrialState
 
 from tuning.samplers import params_of
 from tuning.storage import DEFAULT_DIR, looks_like_url, open_storage, redact, resolve_storage_url
-from uav_marl import registry
+from uav_marl import registry, seeds
 from uav_marl.config import SCENARIOS
 from uav_marl.errors import UsageError
 from uav_marl.evaluation import (
@@ -330,8 +330,8 @@ def _tune(args) -> None:
         print(table.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
 
 
-#: Held-out episode seeds: disjoint from the tuning/benchmark seeds (SEED_BASE + k).
-HELDOUT_SEED_BASE = 30_000
+#: Held-out episode seeds (every seed range: ``uav_marl.seeds``).
+HELDOUT_SEED_BASE = seeds.HELDOUT_SEED_BASE
 
 
 def heldout_comparison(method: str, params: dict[str, Any], scenario: str, uavs: list[int], episodes: int,

@@ -22,10 +22,8 @@ from uav_marl import registry
 from uav_marl.harness import PAPER_SCALES, PAPER_UAVS, HarnessError, available_methods, default_models
 from uav_marl.metrics import EXPLORATION_RATE, OBSERVATION_RATE
 from uav_marl.rollout import NATIVE_MODE
+from uav_marl.seeds import CEILING_SEED_BASE  # noqa: E402  (every seed range: uav_marl.seeds)
 
-#: Episode seeds of the ceiling experiment: disjoint from the benchmark / tuning (10000 + k),
-#: held-out (30000 + k), pilot (60000-90099), demonstration and labelling seeds.
-CEILING_SEED_BASE = 200_000
 #: The paper's heuristics every method is paired with.
 PAPER_HEURISTICS = ("acmommt", "aco")
 RATES = (OBSERVATION_RATE, EXPLORATION_RATE)

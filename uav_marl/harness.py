@@ -23,9 +23,10 @@ from uav_marl.memory import copies_that_fit
 from uav_marl.metrics import DIAGNOSTICS, PAPER_METRICS, RETURNS
 from uav_marl.paths import shipped_models
 from uav_marl.rollout import NATIVE_MODE, run_episodes
+from uav_marl.seeds import BENCHMARK_SEED_BASE
 
-#: Evaluation episodes use seeds ``SEED_BASE + k``: disjoint from the training runs' seeds.
-SEED_BASE = 10_000
+#: Evaluation episodes use seeds ``SEED_BASE + k`` (every seed range: ``uav_marl.seeds``).
+SEED_BASE = BENCHMARK_SEED_BASE
 #: The action mode learned methods are evaluated with unless told otherwise (README: why).
 DEFAULT_ACTION_MODE = "sample"
 

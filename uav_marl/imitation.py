@@ -47,16 +47,17 @@ from uav_marl.grid import observation_channels
 from uav_marl.memory import check_fits, gib
 from uav_marl.policies import CRITIC_PREFIXES
 from uav_marl.rollout import DEFAULT_BATCH, run_episodes
+from uav_marl.seeds import DEMO_SEED_BASE, DEMO_SEED_STRIDE
 
-#: Demonstration episodes of run seed ``s`` use seeds ``DEMO_SEED_BASE + DEMO_SEED_STRIDE * s + k``:
-#: far from every evaluation seed (10000+, 20000+, 21000+, 30000+) and from the training env's.
-DEMO_SEED_BASE = 1_000_000
-DEMO_SEED_STRIDE = 100_000
+#: Demonstration episodes of run seed ``s`` use seeds ``DEMO_SEED_BASE + DEMO_SEED_STRIDE * s + k``
+#: (every seed range: ``uav_marl.seeds``).
 
 
 def demo_seeds(run_seed: int, episodes: int) -> list[int]:
     if episodes > DEMO_SEED_STRIDE:
         raise ValueError(f"bc_episodes must be <= {DEMO_SEED_STRIDE}, got {episodes}")
+    if int(run_seed) < 0:
+        raise ValueError(f"a run with demonstrations needs a non-negative seed, got {run_seed}")
     return [DEMO_SEED_BASE + DEMO_SEED_STRIDE * int(run_seed) + k for k in range(episodes)]
 
 

@@ -41,10 +41,11 @@ import numpy as np
 
 from uav_marl.config import ScenarioConfig
 from uav_marl.rollout import policy_actions
+from uav_marl.seeds import IMPROVE_SEED_BASE, IMPROVE_SEED_STRIDE  # noqa: F401  (re-exported)
 from uav_marl.world import World
 
-#: Where a run's labelling seeds start: ``IMPROVE_SEED_BASE + 100,000 x seed + k`` (the pilot's).
-IMPROVE_SEED_BASE = 5_000_000
+#: Where a run's labelling seeds start: ``IMPROVE_SEED_BASE + IMPROVE_SEED_STRIDE x seed + k`` (the pilot's;
+#: every seed range: ``uav_marl.seeds``).
 RATE_KEYS = ("obs", "expl")
 
 
@@ -438,7 +439,7 @@ def improve_run(start_json: Path, config: ScenarioConfig, params, seed: int, fol
         shutil.copyfile(start_json.with_suffix(".pt"), folder / "start.pt")
         shutil.copyfile(start_json, keep)
     pred = load_policy(keep)
-    seeds = [IMPROVE_SEED_BASE + 100_000 * seed + k for k in range(params.improve_episodes)]
+    seeds = [IMPROVE_SEED_BASE + IMPROVE_SEED_STRIDE * seed + k for k in range(params.improve_episodes)]
     started = time.perf_counter()
     todo = sum(not (folder / "chunks" / f"chunk_{first}.npz").exists() for first in seeds[::8])  # a rerun resumes
     bar = tqdm(total=todo, desc="label branched worlds", unit="chunk", disable=not progress)

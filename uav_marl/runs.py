@@ -19,11 +19,8 @@ import numpy as np
 from uav_marl import registry
 from uav_marl.config import SCENARIOS, ScenarioConfig, get_scenario
 from uav_marl.rollout import ACTION_MODES, run_episodes
+from uav_marl.seeds import EVAL_SEED_BASE, FINAL_SEED_BASE  # noqa: F401  (every seed range: uav_marl.seeds)
 
-#: Learning-curve evaluation seeds (fixed, disjoint from the benchmark's and the training's).
-EVAL_SEED_BASE = 20_000
-#: Final-evaluation seeds.
-FINAL_SEED_BASE = 21_000
 LAYOUTS = ("paper", "sb3")
 
 
