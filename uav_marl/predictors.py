@@ -135,6 +135,40 @@ def load_error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {first}" if first else type(exc).__name__
 
 
+def read_record(js, fmt: str, what: str) -> dict[str, Any]:
+    """The JSON record ``js`` of format ``fmt`` (a policy file, a checkpoint): ``ValueError``
+    naming the file when it does not read or is of another format."""
+    import json
+    from pathlib import Path
+
+    js = Path(js)
+    try:
+        info = json.loads(js.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read {what} {js}: {exc}") from None
+    if not isinstance(info, dict) or info.get("format") != fmt:
+        raise ValueError(f"{js} is not a {what} (format {fmt!r})")
+    return info
+
+
+def load_tensors(pt, sha256: str | None, record_name: str) -> Any:
+    """The tensors of ``pt``, checked against the SHA-256 its JSON record names and loaded with
+    ``torch.load(weights_only=True)``: nothing is unpickled. ``ValueError`` naming the file."""
+    import hashlib
+    import io
+
+    try:
+        data = pt.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"cannot read {pt}: {exc.strerror or exc}") from None
+    if hashlib.sha256(data).hexdigest() != sha256:
+        raise ValueError(f"{pt} does not match {record_name} (SHA-256 differs): damaged or replaced")
+    try:
+        return th.load(io.BytesIO(data), weights_only=True, map_location="cpu")
+    except Exception as exc:  # random bytes, a truncated file, objects other than tensors
+        raise ValueError(f"{pt}: the tensors do not load ({load_error(exc)})") from None
+
+
 def load_policy(path, expect_method: str | None = None, params_class=None, device: str = "cpu") -> PolicyPredictor:
     """A shipped policy (``.json`` + ``.pt``) as a ``PolicyPredictor``, checked before use.
 
@@ -142,21 +176,13 @@ def load_policy(path, expect_method: str | None = None, params_class=None, devic
     ``expect_method``, weights that do not match their JSON (hash, shapes). Nothing is unpickled:
     the weights load with ``torch.load(weights_only=True)``.
     """
-    import hashlib
-    import io
-    import json
     from pathlib import Path
 
     from uav_marl import registry
 
     path = Path(path)
     js, pt = path.with_suffix(".json"), path.with_suffix(".pt")
-    try:
-        info = json.loads(js.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot read policy file {js}: {exc}") from None
-    if not isinstance(info, dict) or info.get("format") != POLICY_FORMAT:
-        raise ValueError(f"{js} is not a uav-marl policy file (format {POLICY_FORMAT!r})")
+    info = read_record(js, POLICY_FORMAT, "uav-marl policy file")
     method = info.get("method")
     if expect_method is not None and method != expect_method:
         raise ValueError(f"{js} holds a {method} policy, not {expect_method}")
@@ -166,17 +192,8 @@ def load_policy(path, expect_method: str | None = None, params_class=None, devic
         raise ValueError(f"{js}: {exc}") from None
     if not spec.learned:
         raise ValueError(f"{js}: {spec.name} is not a learned method")
-    try:
-        data = pt.read_bytes()
-    except OSError as exc:
-        raise ValueError(f"cannot read policy weights {pt}: {exc}") from None
-    if hashlib.sha256(data).hexdigest() != info.get("sha256"):
-        raise ValueError(f"{pt} does not match {js.name} (SHA-256 differs): damaged or replaced")
+    weights = load_tensors(pt, info.get("sha256"), js.name)
     params, obs_size, channels = _policy_fields(js, info, params_class or spec.params_class())
-    try:
-        weights = th.load(io.BytesIO(data), weights_only=True, map_location="cpu")
-    except Exception as exc:  # random bytes, a truncated file, objects other than tensors
-        raise ValueError(f"{pt}: the weights do not load ({load_error(exc)})") from None
     if not isinstance(weights, dict) or not all(isinstance(v, th.Tensor) for v in weights.values()):
         raise ValueError(f"{pt} does not hold a state dict of tensors")
     weights.update({ALIAS_PREFIX + k[len("features_extractor."):]: v for k, v in list(weights.items())

@@ -392,29 +392,10 @@ def checkpoints(directory: Path) -> list[tuple[Path, int]]:
 def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """A ``state_*.json`` checkpoint and its tensors, checked: ``ValueError`` naming the file when
     either is unreadable, of another format, or the ``.pt`` does not match the JSON's SHA-256."""
-    import hashlib
-    import io
+    from uav_marl.predictors import load_tensors, read_record
 
-    import torch as th
-
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path} does not read ({type(exc).__name__})") from None
-    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a {CHECKPOINT_FORMAT} checkpoint")
-    pt = path.with_suffix(".pt")
-    try:
-        data = pt.read_bytes()
-    except OSError as exc:
-        raise ValueError(f"{pt} does not read ({exc.strerror or exc})") from None
-    if hashlib.sha256(data).hexdigest() != meta.get("sha256"):
-        raise ValueError(f"{pt} does not match {path.name} (SHA-256 differs): damaged or replaced")
-    try:
-        tensors = th.load(io.BytesIO(data), weights_only=True, map_location="cpu")
-    except Exception as exc:  # damaged despite the hash (written so), or not tensors
-        raise ValueError(f"{pt} does not load ({type(exc).__name__})") from None
-    return meta, tensors
+    meta = read_record(path, CHECKPOINT_FORMAT, "checkpoint")
+    return meta, load_tensors(path.with_suffix(".pt"), meta.get("sha256"), path.name)
 
 
 def latest_checkpoint(directory: Path) -> tuple[Path, int] | None:
