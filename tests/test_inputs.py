@@ -176,10 +176,15 @@ def test_sizes_are_bounded_by_the_memory_budget_not_fixed_maxima(monkeypatch):
 
     monkeypatch.setenv(MEMORY_ENV, "4")
     assert memory_budget() == 4 * 2**30
+    big = make_config("train", n_uavs=10000)  # a config allocates nothing; its world is refused
     with pytest.raises(ValueError, match=r"ScenarioConfig\.n_uavs: a world of 10,000 UAVs .* GiB budget"):
-        make_config("train", n_uavs=10000)
-    monkeypatch.setenv(MEMORY_ENV, "100")  # a bigger machine: the same world is allowed
-    make_config("train", n_uavs=10000)
+        World(big)
+    with pytest.raises(ValueError, match="n_uavs"):
+        uav_marl.parallel_env(big)
+    monkeypatch.setenv(MEMORY_ENV, "100")  # a bigger machine: the same world would be allowed
+    from uav_marl.memory import check_world
+
+    check_world(10000, 20, 20)
     monkeypatch.setenv(MEMORY_ENV, "4")
     config = make_config("train", n_uavs=1000)  # one copy fits, 64 do not
     with pytest.raises(ValueError, match="World batch"):
@@ -263,3 +268,24 @@ def test_a_damaged_labelled_chunk_is_named_with_what_to_do(tmp_path):
         load_chunks(tmp_path)
     np.savez_compressed(tmp_path / "chunk_8.npz", a=np.arange(2))
     assert load_chunks(tmp_path)["a"].tolist() == [0, 1, 2, 0, 1]
+
+
+def test_a_bad_memory_budget_never_breaks_import_or_help(tmp_path):
+    import os
+    import subprocess
+
+    env = {**os.environ, "UAV_MARL_MEMORY_GIB": "abc"}
+    help_ = subprocess.run([sys.executable, "-m", "uav_marl", "--help"], env=env, capture_output=True, text=True,
+                           timeout=120)
+    assert help_.returncode == 0 and "usage" in help_.stdout
+    run = subprocess.run([sys.executable, "-m", "uav_marl", "evaluate", "--method", "random", "--episodes", "1",
+                          "--out", str(tmp_path / "e.csv")], env=env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2 and "UAV_MARL_MEMORY_GIB must be a positive number" in run.stderr
+
+
+def test_the_env_factory_pickles_as_a_function_does():
+    import functools
+    import pickle
+
+    made = pickle.loads(pickle.dumps(functools.partial(uav_marl.env, "train", max_steps=5)))()
+    assert made.possible_agents[0] == "uav_0"

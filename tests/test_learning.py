@@ -659,3 +659,30 @@ def test_a_committed_run_folder_without_its_sb3_zip_resumes_as_finished(capsys):
     assert main(["train", "--algo", "mappo-dagger-planner", "--seed", "0", "--out", str(out), "--resume"]) == 0
     assert "already finished" in capsys.readouterr().out
     assert sorted(p.name for p in run.rglob("*")) == before  # nothing written
+
+
+def test_episode_start_states_come_from_the_copies_not_the_step_count():
+    venv = make_vec_env(SMALL, 2)
+    venv.seed(0)
+    venv.reset()
+    assert len(venv.episode_start_states()) == 2
+    still = np.zeros(venv.num_envs, dtype=int)
+    venv.step(still)
+    assert venv.episode_start_states() is None  # mid-episode
+    for _ in range(SMALL.max_steps - 1):
+        obs, *_ = venv.step(still)
+    states = venv.episode_start_states()  # the copies reset themselves at the time limit
+    assert states is not None
+    again = make_vec_env(SMALL, 2)
+    again.restart_at_next_reset(states)
+    restarted = again.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(5):  # the restarted copies play on exactly as the originals
+        for key in obs:
+            np.testing.assert_array_equal(restarted[key], obs[key])
+        masks = venv.action_masks()
+        actions = np.array([rng.choice(np.flatnonzero(m)) for m in masks])
+        obs, *_ = venv.step(actions)
+        restarted, *_ = again.step(actions)
+    venv.close()
+    again.close()

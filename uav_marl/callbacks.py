@@ -125,15 +125,12 @@ class EvaluationCallback(_EnvStepCallback):
 
 def episode_starts(model, config: ScenarioConfig) -> list[dict] | None:
     """The environment copies' episode start states when every copy is at the first step of an
-    episode (the copies step in lockstep over episodes of ``max_steps``), else None."""
+    episode (asked of the copies themselves: they step in lockstep over episodes of ``max_steps``,
+    but a resume from a mid-episode checkpoint shifts their boundaries), else None."""
     from uav_marl.vec_env import UavVecEnv, base_vec_env
 
-    copies = model.n_envs // config.n_uavs
-    per_copy = model.num_timesteps // config.n_uavs // copies
     venv = base_vec_env(model.get_env())
-    if not isinstance(venv, UavVecEnv) or per_copy % config.max_steps != 0:
-        return None
-    return venv.episode_start_states()
+    return venv.episode_start_states() if isinstance(venv, UavVecEnv) else None
 
 
 class CheckpointCallback(_EnvStepCallback):

@@ -15,8 +15,6 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from uav_marl.memory import check_world
-
 TARGET_MOTIONS = ("random_walk", "random_waypoint")
 #: Reward variants beyond the paper; the first of each is the paper's (the default).
 TRACKING_REWARDS = ("per_uav", "shared")
@@ -28,8 +26,8 @@ OBSERVATION_FIELDS = ("obs_size", "obs_summary", "obs_clock", "belief_filter", "
 BELIEF_FILTERS = ("none", "local", "team")
 REAL_FIELDS = ("p_detect", "p_false_alarm", "sensing_radius", "comm_radius", "decay", "w_track", "w_explore",
                "w_overlap", "target_speed")
-#: Sanity maxima of the sizes; what a machine can hold is checked against its memory
-#: (``uav_marl.memory.check_world``, the last check of a config).
+#: Sanity maxima of the sizes; what a machine can hold is checked against its memory where a
+#: world is made (``World``, ``uav_marl.memory.check_world``) and before a harness runs an episode.
 MAX_SIDE = 2_000
 MAX_AGENTS = 10_000
 MAX_MAP_CELLS = 50_000_000
@@ -177,7 +175,6 @@ class ScenarioConfig:
         if self.obs_summary and min(self.width, self.height) < self.obs_size:
             raise ValueError(f"ScenarioConfig.obs_summary needs a grid at least obs_size = {self.obs_size} wide "
                              f"and high, got {self.width}x{self.height}")
-        check_world(self.n_uavs, self.width, self.height, self.belief_filter != "none")  # last: fields valid
 
     @property
     def n_cells(self) -> int:

@@ -315,5 +315,10 @@ class _CallableModule(types.ModuleType):
     def __call__(self, config: ScenarioConfig | str | None = None, render_mode: str | None = None, **overrides):
         return env(config, render_mode=render_mode, **overrides)
 
+    def __reduce__(self):  # pickled by name, as a function is (``functools.partial(uav_marl.env, ...)``)
+        import importlib
+
+        return importlib.import_module, (self.__name__,)
+
 
 sys.modules[__name__].__class__ = _CallableModule

@@ -44,7 +44,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from uav_marl import registry
 from uav_marl.config import ScenarioConfig
 from uav_marl.grid import observation_channels
-from uav_marl.memory import check_fits, gib
+from uav_marl.memory import check_fits, copies_that_fit, gib
 from uav_marl.policies import CRITIC_PREFIXES
 from uav_marl.rollout import DEFAULT_BATCH, run_episodes
 from uav_marl.seeds import DEMO_SEED_BASE, DEMO_SEED_STRIDE
@@ -125,6 +125,7 @@ def collect_demonstrations(teacher: str, config: ScenarioConfig, seeds: Sequence
     if not seeds:
         raise ValueError("collect_demonstrations needs at least one seed")
     check_demonstrations(config, len(seeds), folder)
+    batch = min(batch, copies_that_fit(config.n_uavs, config.width, config.height, config.belief_filter != "none"))
     predictor = spec.make_predictor(params)
     started = time.perf_counter()
     seeds = [int(s) for s in seeds]

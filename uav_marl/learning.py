@@ -71,11 +71,13 @@ def build_model(algo: str, venv, params: TrainParams, seed: int | None = None, v
     )
 
 
-def check_training_size(algo: str, config: ScenarioConfig, params: TrainParams, run_folder: Path | None = None) -> int:
+def check_training_size(algo: str, config: ScenarioConfig, params: TrainParams, run_folder: Path | None = None,
+                        demonstrations: bool = True) -> int:
     """Refuse, before anything is allocated, a run whose environment copies, rollout buffer,
     network (with its gradients and Adam's two moments) or minibatch would not fit the memory
     budget (``uav_marl.memory``), or whose demonstrations would not fit the disk of ``run_folder``
-    (where they are streamed; None: in memory), naming the field. Returns the estimated bytes."""
+    (where they are streamed; None: in memory; ``demonstrations=False``: none are collected, as when
+    the clone is already checkpoint 0), naming the field. Returns the estimated bytes."""
     import math
 
     from gymnasium import spaces
@@ -86,7 +88,7 @@ def check_training_size(algo: str, config: ScenarioConfig, params: TrainParams, 
 
     spec = registry.get(algo)
     c, p = config, params
-    if p.teacher is not None:
+    if p.teacher is not None and demonstrations:
         from uav_marl.imitation import check_demonstrations
 
         check_demonstrations(c, p.bc_episodes, folder=run_folder)
@@ -174,23 +176,33 @@ def restore_checkpoint(model, meta: dict[str, Any], tensors: dict[str, Any]):
 
     from uav_marl.vec_env import base_vec_env
 
-    model.policy.load_state_dict(tensors["policy"])
+    model.policy.load_state_dict(tensors["policy"])  # the model is discarded if anything below fails
     model.policy.optimizer.load_state_dict(tensors["optimizer"])
-    model.num_timesteps = int(meta["num_timesteps"])
-    env = model.get_env()
+    r, (version, internal, gauss) = meta["numpy_rng"], meta["python_rng"]
+    numpy_state = ("MT19937", np.asarray(r["keys"], dtype=np.uint32), int(r["pos"]), int(r["has_gauss"]),
+                   float(r["cached_gaussian"]))
+    python_state = (int(version), tuple(int(v) for v in internal), gauss)
+    torch_state = tensors["torch_rng"]
+    cuda_states = tensors.get("cuda_rng")
     envs = meta.get("envs")
+    if isinstance(envs, list) and not all(isinstance(e, dict) and isinstance(e.get("env"), dict)
+                                          and {"entropy", "seed_stream"} <= set(e["env"]) for e in envs):
+        raise ValueError("its environment states are not episode starts")
+    norm = meta.get("normaliser")
+    env = model.get_env()
+    if isinstance(env, VecNormalize) and norm is not None:
+        mean, var, count = np.float64(norm["mean"]), np.float64(norm["var"]), float(norm["count"])
+    # Validated: now the env, the step count and the generators.
+    model.num_timesteps = int(meta["num_timesteps"])
+    if isinstance(env, VecNormalize) and norm is not None:
+        env.ret_rms.mean, env.ret_rms.var, env.ret_rms.count = mean, var, count
     if isinstance(envs, list):  # every copy at an episode's first step: restart exactly there
         base_vec_env(env).restart_at_next_reset(envs)
-    norm = meta.get("normaliser")
-    if isinstance(env, VecNormalize) and norm is not None:
-        env.ret_rms.mean, env.ret_rms.var = np.float64(norm["mean"]), np.float64(norm["var"])
-        env.ret_rms.count = float(norm["count"])
-    th.set_rng_state(tensors["torch_rng"])
-    r = meta["numpy_rng"]
-    np.random.set_state(("MT19937", np.asarray(r["keys"], dtype=np.uint32), r["pos"], r["has_gauss"],
-                         r["cached_gaussian"]))
-    version, internal, gauss = meta["python_rng"]
-    random.setstate((version, tuple(internal), gauss))
+    th.set_rng_state(torch_state)
+    if cuda_states is not None and th.cuda.is_available() and len(cuda_states) == th.cuda.device_count():
+        th.cuda.set_rng_state_all(list(cuda_states))
+    np.random.set_state(numpy_state)
+    random.setstate(python_state)
     return envs
 
 
@@ -266,10 +278,6 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         raise UsageError(f"{spec.algo}: 0 environment steps means imitation only, which needs a teacher "
                          "(--teacher HEURISTIC)")
     config = spec.config()
-    try:
-        check_training_size(spec.algo, config, params, run_folder=spec.directory)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
     run_dir = spec.directory
     busy = f"{run_dir} is being trained by another process; wait for it, or choose another --out or --seed"
     with FileLock(run_dir.with_name(f".{run_dir.name}.lock"), busy, error=UsageError):
@@ -302,6 +310,11 @@ def _train_run(spec: RunSpec, config: ScenarioConfig, params, resume: bool, prog
         # (a run extended to a larger budget by ``_check_same_run`` has its final evaluation set aside)
         print(f"{run_dir}: already finished")
         return json.loads((run_dir / "final_eval.json").read_text())
+    cloning = params.teacher is not None and spec.init_from is None and not checkpoints(run_dir / "checkpoints")
+    try:  # what this run will allocate (and, cloning, stream to disk), before anything is written
+        check_training_size(spec.algo, config, params, run_folder=run_dir, demonstrations=cloning)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     run_dir.mkdir(parents=True, exist_ok=True)
     n_uavs = config.n_uavs
 
@@ -430,10 +443,11 @@ def init_from_run(model, venv, source: str | Path, algo: str, device: str = "cpu
                          "policy, centralised critic, recurrence); start from a run of the same family")
     state = policy = ret_rms = None
     for path, steps in checkpoints(source / "checkpoints"):  # the newest that loads, of either format
+        policy = ret_rms = None  # nothing carried over from a checkpoint that failed
         try:
             if path.suffix == ".json":
-                meta, tensors = read_checkpoint(path)
-                policy, norm = tensors["policy"], meta.get("normaliser")
+                record, tensors = read_checkpoint(path)
+                policy, norm = tensors["policy"], record.get("normaliser")
                 if norm is not None:
                     ret_rms = RunningMeanStd(shape=())
                     ret_rms.mean, ret_rms.var = np.float64(norm["mean"]), np.float64(norm["var"])
@@ -443,7 +457,7 @@ def init_from_run(model, venv, source: str | Path, algo: str, device: str = "cpu
                                                                 source_params.normalize_reward, device)
                 policy = source_model.policy.state_dict()
                 ret_rms = source_env.ret_rms if isinstance(source_env, VecNormalize) else None
-        except (FileNotFoundError, ValueError, KeyError) as exc:
+        except (FileNotFoundError, ValueError, KeyError, TypeError) as exc:
             print(f"--init-from: {source.name}: {exc}; falling back to an earlier checkpoint", file=sys.stderr)
             continue
         state = steps

@@ -26,8 +26,11 @@ class FileLock:
         self.busy = busy
         self.error = error
         self._file = None
+        self._made: list[Path] = []
 
     def acquire(self) -> FileLock:
+        missing = [p for p in (self.path.parent, *self.path.parent.parents) if not p.exists()]
+        self._made = missing[::-1]  # the folders this lock makes, outermost first: gone again on release if empty
         for _ in range(100):
             try:
                 self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -39,19 +42,27 @@ class FileLock:
             except BlockingIOError:
                 lock.close()
                 raise self.error(f"{self.busy}; held by {self.holder()}") from None
+            except OSError as exc:  # a file system without flock (some NFS mounts)
+                lock.close()
+                raise self.error(f"cannot lock {self.path}: {exc.strerror or exc}") from None
             try:
                 same = os.stat(self.path).st_ino == os.fstat(lock.fileno()).st_ino
             except FileNotFoundError:
                 same = False
-            if same:
+            if not same:
+                lock.close()  # removed by its holder while we opened it: take the one now there
+                continue
+            self._file = lock
+            try:
                 lock.seek(0)
                 lock.truncate()
                 lock.write(json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
                                        "command": " ".join(sys.argv)[:300]}))
                 lock.flush()
-                self._file = lock
-                return self
-            lock.close()  # removed by its holder while we opened it: take the one now there
+            except OSError as exc:  # a full disk: the lock is not taken, nothing left behind
+                self.release()
+                raise self.error(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            return self
         raise self.error(f"cannot lock {self.path}")  # pragma: no cover
 
     def holder(self) -> str:
@@ -63,15 +74,23 @@ class FileLock:
             return f"another process (lock file {self.path})"
 
     def release(self) -> None:
-        """Remove the lock file while holding it, then release it."""
+        """Remove the lock file while holding it, then release it (and the folders it made, if
+        nothing else was written there)."""
         if self._file is None:
             return
         try:
             self.path.unlink(missing_ok=True)
         except OSError:
             pass
-        self._file.close()
-        self._file = None
+        try:
+            self._file.close()
+        finally:
+            self._file = None
+            for folder in reversed(self._made):
+                try:
+                    folder.rmdir()
+                except OSError:  # not empty (the run wrote there), or gone
+                    break
 
     def __enter__(self) -> FileLock:
         return self.acquire()

@@ -56,7 +56,8 @@ def memory_budget() -> int:
 
 
 def gib(nbytes: float) -> str:
-    return f"{nbytes / 2**30:,.1f} GiB"
+    """``nbytes`` in GiB (in MiB below one GiB)."""
+    return f"{nbytes / 2**30:,.1f} GiB" if nbytes >= 2**30 else f"{nbytes / 2**20:,.1f} MiB"
 
 
 def check_fits(nbytes: float, field: str, what: str) -> None:

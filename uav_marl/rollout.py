@@ -40,6 +40,7 @@ import numpy as np
 
 from uav_marl.config import ScenarioConfig
 from uav_marl.grid import check_team_actions, pairwise_distance
+from uav_marl.memory import copies_that_fit
 from uav_marl.world import World, WorldCopy
 
 ACTION_MODES = ("argmax", "sample", "spread")
@@ -196,6 +197,8 @@ def run_episodes(
                          f"got {action_mode!r}")
     if batch < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")
+    # as many copies of one world as a quarter of the memory budget holds (uav_marl.memory)
+    batch = min(batch, copies_that_fit(config.n_uavs, config.width, config.height, config.belief_filter != "none"))
     if render_agent is not None and render_agent not in {f"uav_{i}" for i in range(config.n_uavs)}:
         raise ValueError(f"render_agent must be one of uav_0..uav_{config.n_uavs - 1} or None, got {render_agent!r}")
     horizon = config.max_steps if steps is None else max(0, min(int(steps), config.max_steps))

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Sequence
 
 from uav_marl.harness import EpisodeTask, HarnessError, chunks, run_chunk
+from uav_marl.memory import check_world
 from uav_marl.store import RowWriter, existing_keys
 from uav_marl.threads import worker_initializer
 
@@ -102,7 +103,11 @@ def run_tasks(tasks: Sequence[EpisodeTask], out: str | Path, jobs: int = 1, desc
     from tqdm import tqdm
 
     for task in {t.setting(): t for t in tasks}.values():  # bad settings fail before anything is written
-        task.config()
+        c = task.config()
+        try:  # and a world that cannot fit the memory budget (one copy)
+            check_world(c.n_uavs, c.width, c.height, c.belief_filter != "none")
+        except ValueError as exc:
+            raise HarnessError(str(exc)) from None
     client = connect_scheduler(scheduler)  # an unreachable scheduler too
     with RowWriter(out) as writer:
         done = existing_keys(out)

@@ -317,18 +317,18 @@ FRESH_ENVS = "fresh"
 
 def save_checkpoint(model, directory: Path, env_steps: int, keep: int | None = None,
                     envs: list[dict[str, Any]] | str | None = None) -> Path:
-    """A checkpoint with everything the next rollout depends on, in no pickle: a layout change
-    of this package cannot break it, and it loads with ``torch.load(weights_only=True)`` and
-    ``json``.
+    """A checkpoint with everything the next rollout depends on, in no pickle: a layout change of this
+    package cannot break it, and it loads with ``torch.load(weights_only=True)`` and ``json``.
 
-    ``state_{env_steps}.pt`` holds tensors: the policy's and the optimizer's state dicts and
-    torch's generator state. ``state_{env_steps}.json`` holds the rest: SB3's counters, numpy's
-    and Python's generator states, the reward normaliser's statistics, and ``envs``: each
-    environment copy's episode start (``UavVecEnv.episode_start_states``, at an episode boundary:
-    a resume from it is exact), ``FRESH_ENVS`` (before the first reset) or None (mid-episode: a
-    resume starts new episodes, not exact). Each file is written then renamed into place, the JSON
-    last: it names the ``.pt``'s SHA-256, so a checkpoint whose JSON exists is whole. ``keep``: then
-    delete all but the newest ``keep`` checkpoints (small run folders that can be committed)."""
+    ``state_{env_steps}.pt`` holds tensors: the policy's and the optimizer's state dicts and torch's
+    generator states (CPU, and CUDA where there is one). ``state_{env_steps}.json`` holds the rest:
+    SB3's counters, numpy's and Python's generator states, the reward normaliser's statistics, and
+    ``envs``: each environment copy's episode start (``UavVecEnv.episode_start_states``, at an
+    episode boundary: a resume from it is exact), ``FRESH_ENVS`` (before the first reset) or None
+    (mid-episode: a resume starts new episodes, not exact). Each file is written then renamed into
+    place, the JSON last: it names the ``.pt``'s SHA-256, so a checkpoint whose JSON exists is
+    whole. ``keep``: then delete all but the newest ``keep`` checkpoints (small run folders that can
+    be committed)."""
     import hashlib
     import io
     import random
@@ -338,8 +338,11 @@ def save_checkpoint(model, directory: Path, env_steps: int, keep: int | None = N
 
     directory.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
-    th.save({"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
-             "torch_rng": th.get_rng_state()}, buf)
+    tensors = {"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict(),
+               "torch_rng": th.get_rng_state()}
+    if th.cuda.is_available():  # a run on a GPU samples its actions from the CUDA generators
+        tensors["cuda_rng"] = th.cuda.get_rng_state_all()
+    th.save(tensors, buf)
     data = buf.getvalue()
     pt, js = directory / f"state_{env_steps:09d}.pt", directory / f"state_{env_steps:09d}.json"
     tmp = directory / f".{pt.name}.tmp"
@@ -361,6 +364,11 @@ def save_checkpoint(model, directory: Path, env_steps: int, keep: int | None = N
     if keep is not None:
         for old, _ in checkpoints(directory)[keep:]:
             remove_checkpoint(old)
+        for orphan in directory.glob("state_*.pt"):  # a .pt whose JSON was never written (a crash between them)
+            if not orphan.with_suffix(".json").exists() and orphan != pt:
+                orphan.unlink(missing_ok=True)
+        for tmp_file in directory.glob(".state_*.tmp"):
+            tmp_file.unlink(missing_ok=True)
     return js
 
 

@@ -152,31 +152,30 @@ class RowWriter:
                                "give a file name")
         self._lock_path = self.path.with_name(f".{self.path.name}.lock")
         self._lock = self._take_lock()
-        try:
-            if self.path.exists() and self.path.stat().st_size:
-                _repair_tail(self.path)
-        except BaseException:
-            self._release_lock()
-            raise
-        new = not self.path.exists() or self.path.stat().st_size == 0
-        self._created = not self.path.exists()
         self.rows = 0
         self._file = None
-        try:
+        self._created = False
+        try:  # whatever fails from here (an interrupt too) releases the lock and leaves nothing
+            if self.path.exists() and self.path.stat().st_size:
+                _repair_tail(self.path)
+            new = not self.path.exists() or self.path.stat().st_size == 0
+            self._created = not self.path.exists()
             self._file = open(self.path, "a", newline="")
             self._writer = csv.DictWriter(self._file, fieldnames=ROW_FIELDS, lineterminator="\n")
             if new:
                 self._writer.writeheader()
             self._file.flush()
             os.fsync(self._file.fileno())  # every row is synced: find out now, not after the episodes
-        except OSError as exc:
+        except BaseException as exc:
             if self._file is not None:
                 self._file.close()
             if self._created:
                 self.path.unlink(missing_ok=True)
             self._release_lock()
-            raise HarnessError(f"cannot write {self.path}: {exc.strerror or exc} (rows are appended and synced "
-                               "to disk as each episode ends)") from None
+            if isinstance(exc, OSError):
+                raise HarnessError(f"cannot write {self.path}: {exc.strerror or exc} (rows are appended and "
+                                   "synced to disk as each episode ends)") from None
+            raise
 
     def _take_lock(self) -> FileLock:
         return FileLock(self._lock_path, f"{self.path} is being written by another run; wait for it or use "
@@ -192,10 +191,12 @@ class RowWriter:
         self.rows += 1
 
     def close(self) -> None:
-        self._file.close()
-        if self._created and not self.rows:  # a header-only file this writer made: not left behind
-            self.path.unlink(missing_ok=True)
-        self._release_lock()
+        try:
+            self._file.close()
+            if self._created and not self.rows:  # a header-only file this writer made: not left behind
+                self.path.unlink(missing_ok=True)
+        finally:
+            self._release_lock()
 
     def __enter__(self):
         return self

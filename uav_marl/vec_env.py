@@ -262,10 +262,13 @@ class UavVecEnv(VecEnv):
             raise TypeError("episode start states need the training env (make_vec_env), not a user's env")
         return envs
 
-    def episode_start_states(self) -> list[dict[str, Any]]:
-        """Each copy's ``TrainingEnv.episode_start_state`` (valid where every copy is at the first
-        step of its episode: a checkpoint at an episode boundary)."""
-        return [e.episode_start_state() for e in self._training_envs()]
+    def episode_start_states(self) -> list[dict[str, Any]] | None:
+        """Each copy's ``TrainingEnv.episode_start_state`` where every copy is at the first step of
+        an episode (a checkpoint at an episode boundary), else None."""
+        envs = self._training_envs()
+        if not all(e.env.agents and e.env.t == 0 for e in envs):
+            return None
+        return [e.episode_start_state() for e in envs]
 
     def restart_at_next_reset(self, states: Sequence[dict[str, Any]]) -> None:
         """The next ``reset`` restarts copy ``i`` at the episode ``states[i]`` describes."""

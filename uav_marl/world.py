@@ -145,8 +145,8 @@ class World:
         if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
             raise ValueError(f"batch must be an integer >= 1, got {batch!r}")
         self.config, self.batch = config, int(batch)
-        if self.batch > 1:  # one copy is checked by the config
-            check_world(config.n_uavs, config.width, config.height, config.belief_filter != "none", self.batch)
+        # before anything is allocated: what does not fit the memory budget is refused, naming the field
+        check_world(config.n_uavs, config.width, config.height, config.belief_filter != "none", self.batch)
         self.tables = t = GridTables(config)
         self.shape, self.offsets = t.shape, t.offsets
         n, k = config.n_uavs, len(self.offsets)
