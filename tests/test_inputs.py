@@ -270,7 +270,7 @@ def test_a_damaged_labelled_chunk_is_named_with_what_to_do(tmp_path):
     assert load_chunks(tmp_path)["a"].tolist() == [0, 1, 2, 0, 1]
 
 
-def test_a_bad_memory_budget_never_breaks_import_or_help(tmp_path):
+def test_a_bad_memory_budget_never_breaks_import_or_help():
     import os
     import subprocess
 
@@ -278,9 +278,12 @@ def test_a_bad_memory_budget_never_breaks_import_or_help(tmp_path):
     help_ = subprocess.run([sys.executable, "-m", "uav_marl", "--help"], env=env, capture_output=True, text=True,
                            timeout=120)
     assert help_.returncode == 0 and "usage" in help_.stdout
-    run = subprocess.run([sys.executable, "-m", "uav_marl", "evaluate", "--method", "random", "--episodes", "1",
-                          "--out", str(tmp_path / "e.csv")], env=env, capture_output=True, text=True, timeout=120)
-    assert run.returncode == 2 and "UAV_MARL_MEMORY_GIB must be a positive number" in run.stderr
+
+
+def test_a_bad_memory_budget_is_one_line(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("UAV_MARL_MEMORY_GIB", "abc")
+    assert main(["evaluate", "--method", "random", "--episodes", "1", "--out", str(tmp_path / "e.csv")]) == 2
+    assert "UAV_MARL_MEMORY_GIB must be a positive number" in capsys.readouterr().err
 
 
 def test_the_env_factory_pickles_as_a_function_does():

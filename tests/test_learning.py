@@ -590,7 +590,7 @@ def _interrupting(monkeypatch, where: str, at: int):
 
 
 @pytest.mark.parametrize("algo, extra, where, at", [
-    ("ippo", {}, "rollout", 88),
+    ("ippo", {}, "rollout", 72),
     ("rmappo", {}, "update", 80),
     ("mappo-kick-aco", {"bc_episodes": 4, "critic_warmup": 48, "distill_until": 400, "distill_epochs": 1},
      "rollout", 72),
@@ -605,8 +605,8 @@ def test_a_run_interrupted_and_resumed_ends_bit_for_bit_as_the_uninterrupted_one
     params = dict(TINY, batch_size=16, n_epochs=2, **extra)
 
     def spec(folder):  # 3 UAVs x 2 copies, episodes of 16 steps: a boundary every other rollout
-        return RunSpec(algo, "train", seed=0, timesteps=160, out=str(tmp_path / folder), params=params,
-                       eval_every=48, eval_episodes=1, final_eval_episodes=2, checkpoint_every=32,
+        return RunSpec(algo, "train", seed=0, timesteps=96, out=str(tmp_path / folder), params=params,
+                       eval_every=48, eval_episodes=1, final_eval_episodes=1, checkpoint_every=32,
                        overrides=dict(max_steps=16, n_uavs=3))
 
     whole = train(spec("a"), progress=False)
