@@ -213,6 +213,7 @@ def _load_checkpoint(run_dir: Path, algo: str, venv, params: TrainParams, device
     model built as the run built its own (``restore_checkpoint``); an SB3 zip of an earlier
     release still loads, and the resume says once that it is not exact."""
     from uav_marl.runs import FRESH_ENVS, read_checkpoint
+    from uav_marl.vec_env import base_vec_env
 
     for path, steps in checkpoints(run_dir / "checkpoints"):
         if path.suffix == ".json":
@@ -221,6 +222,7 @@ def _load_checkpoint(run_dir: Path, algo: str, venv, params: TrainParams, device
                 model = build_model(algo, venv, params, seed=seed, device=device, tensorboard_log=tensorboard)
                 envs = restore_checkpoint(model, meta, tensors)
             except (ValueError, RuntimeError, KeyError, TypeError) as exc:
+                base_vec_env(venv).restart_at_next_reset(None)  # nothing pending from the one that failed
                 print(f"{run_dir.name}: checkpoint {path.name} does not load ({exc}); falling back to an earlier one",
                       file=sys.stderr)
                 continue

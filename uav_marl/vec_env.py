@@ -132,8 +132,9 @@ class TrainingEnv(ParallelEnv):
             state.update(teacher_seed=self._teacher_seed, teacher_stream=self._teacher_rng.bit_generator.state)
         return state
 
-    def restart_at_next_reset(self, state: dict[str, Any]) -> None:
-        """Make the next ``reset`` (whatever its seed) restart the episode ``state`` describes."""
+    def restart_at_next_reset(self, state: dict[str, Any] | None) -> None:
+        """Make the next ``reset`` (whatever its seed) restart the episode ``state`` describes
+        (None: cancel a pending restart)."""
         self._restart = state
 
     def step(self, actions):
@@ -270,13 +271,14 @@ class UavVecEnv(VecEnv):
             return None
         return [e.episode_start_state() for e in envs]
 
-    def restart_at_next_reset(self, states: Sequence[dict[str, Any]]) -> None:
-        """The next ``reset`` restarts copy ``i`` at the episode ``states[i]`` describes."""
+    def restart_at_next_reset(self, states: Sequence[dict[str, Any]] | None) -> None:
+        """The next ``reset`` restarts copy ``i`` at the episode ``states[i]`` describes (None: no
+        restart pending, the next ``reset`` is an ordinary one)."""
         envs = self._training_envs()
-        if len(states) != len(envs):
+        if states is not None and len(states) != len(envs):
             raise ValueError(f"a checkpoint of {len(states)} environment copies cannot restart {len(envs)}")
-        for env, state in zip(envs, states):
-            env.restart_at_next_reset(state)
+        for i, env in enumerate(envs):
+            env.restart_at_next_reset(None if states is None else states[i])
 
     # -- what MaskablePPO and SB3 helpers ask for
     def action_masks(self) -> np.ndarray:
