@@ -465,6 +465,16 @@ register("mappo-fpi-planner", variant_of="mappo-dagger-planner", defaults={"impr
                      "worlds (beyond the paper)")
 
 
+# mappo-dagger-planner, then mappo-dagger-kick-aco's PPO: from the DAgger run, PPO with the distillation
+# to planner-filter falling to a floor of 0.5, on the reward paying exploration ten times (issue 35:
+# RL on the filtered belief).
+register("mappo-dagger-kick-planner", variant_of="mappo-dagger-planner",
+         defaults={**DAGGER_KICK, "bc_episodes": 320}, overrides={"w_explore": 10.0}, timesteps=300_000, cost=4.0,
+         sampler="tuning.samplers:sample_kick_params",
+         description="mappo-dagger-planner, then PPO with a distillation floor to planner-filter on a reward "
+                     "paying exploration ten times (beyond the paper)")
+
+
 class PluginError(ImportError):
     """A module named in ``UAV_MARL_PLUGINS`` could not be loaded."""
 
