@@ -3,7 +3,7 @@
 ``random``, ``acmommt``, ``aco`` (the paper's baselines) and ``lawnmower``, ``greedy`` (beyond the
 paper). Each takes its numeric parameters from a small frozen dataclass (``Controller.Params``)
 whose defaults are ``docs/baselines.md``'s, so the tuner can search them. The list of controllers is
-``uav_marl.registry`` (``registry.names("heuristic")``): register a new one there.
+``uav_marl.methods.registry`` (``registry.names("heuristic")``): register a new one there.
 """
 
 from baselines.base import Controller
@@ -11,7 +11,7 @@ from baselines.base import Controller
 
 def make_controller(name: str, params=None) -> Controller:
     """The registered heuristic ``name`` with ``params`` (a dict or its Params instance)."""
-    from uav_marl import registry
+    from uav_marl.methods import registry
 
     spec = registry.get(name)
     if spec.learned:

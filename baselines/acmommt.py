@@ -14,7 +14,7 @@ import numpy as np
 
 from baselines.base import Controller, best_available_direction
 from baselines.perception import believed_targets, known_uavs, unit_vectors
-from uav_marl.world import TeamKnowledge
+from uav_marl.sim.world import TeamKnowledge
 
 
 @dataclass(frozen=True)

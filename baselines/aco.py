@@ -17,8 +17,8 @@ import numpy as np
 from baselines.acmommt import ACMOMMTParams, acmommt_force
 from baselines.base import Controller, best_available_direction
 from baselines.perception import believed_targets, candidate_cells, disc_around, gather, known_uavs
-from uav_marl.belief import neighbour_table
-from uav_marl.world import TeamKnowledge
+from uav_marl.sim.belief import neighbour_table
+from uav_marl.sim.world import TeamKnowledge
 
 
 @dataclass(frozen=True)

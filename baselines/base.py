@@ -1,7 +1,7 @@
 """The controller protocol shared by heuristics and learned policies.
 
 A controller acts for the whole team but decides for each UAV only from that UAV's own knowledge
-(``uav_marl.env.TeamKnowledge``: its own cell, its fused maps, the step, its action mask, its
+(``uav_marl.envs.search_track.TeamKnowledge``: its own cell, its fused maps, the step, its action mask, its
 communication links), never from the simulator's ground truth. Its call is SB3's
 ``predict(observation, state=None, episode_start=None, deterministic=False) -> (action, state)``
 with the team's knowledge as the observation and one action per UAV as the answer, so the
@@ -15,10 +15,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from uav_marl.config import ScenarioConfig
-from uav_marl.grid import MOVES, check_team_actions
-from uav_marl.registry import build_dataclass
-from uav_marl.world import TeamKnowledge
+from uav_marl.methods.registry import build_dataclass
+from uav_marl.sim.config import ScenarioConfig
+from uav_marl.sim.grid import MOVES, check_team_actions
+from uav_marl.sim.world import TeamKnowledge
 
 #: Unit direction of each action (stay = 0 vector).
 DIRECTIONS = MOVES / np.maximum(np.linalg.norm(MOVES, axis=1, keepdims=True), 1e-12)

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from uav_marl.grid import MOVES, disc_offsets
-from uav_marl.world import TeamKnowledge
+from uav_marl.sim.grid import MOVES, disc_offsets
+from uav_marl.sim.world import TeamKnowledge
 
 
 def known_uavs(k: TeamKnowledge) -> tuple[np.ndarray, np.ndarray]:

@@ -2,7 +2,7 @@
 with the slack spent on refreshing stale cells (beyond the paper).
 
 One planning step for the whole team (``plan_moves``), used by the heuristic ``planner-filter``
-(each UAV on its own filtered belief, ``uav_marl.belief.filter_step``) and by the privileged
+(each UAV on its own filtered belief, ``uav_marl.sim.belief.filter_step``) and by the privileged
 references (``baselines.references``: the same planner on the true targets, or on what the discs
 see). UAVs decide in index order; UAV ``i`` sees the cells that the earlier UAVs it knows of have
 claimed (their discs' mass and staleness are taken off its maps), so one UAV may hold several
@@ -27,9 +27,9 @@ import numpy as np
 
 from baselines.base import Controller
 from baselines.perception import known_uavs
-from uav_marl.belief import motion_kernel, predict_probability
-from uav_marl.grid import MOVES, disc_offsets
-from uav_marl.world import TeamKnowledge
+from uav_marl.sim.belief import motion_kernel, predict_probability
+from uav_marl.sim.grid import MOVES, disc_offsets
+from uav_marl.sim.world import TeamKnowledge
 
 
 @dataclass(frozen=True)

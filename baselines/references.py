@@ -1,9 +1,9 @@
 """Privileged references: what is possible on a scenario, not contenders (beyond the paper).
 
 A reference reads the simulator's ground truth, which no heuristic or learned method may: the one
-rollout (``uav_marl.rollout``) hands a predictor whose class says ``privileged = True`` the episode's
+rollout (``uav_marl.sim.rollout``) hands a predictor whose class says ``privileged = True`` the episode's
 ``WorldCopy`` instead of the team's ``TeamKnowledge``, and only methods of the registry's kind
-``reference`` may be such a class (``uav_marl.registry``). References are never teachers
+``reference`` may be such a class (``uav_marl.methods.registry``). References are never teachers
 (``TrainParams.teacher`` takes heuristics only). Four of them:
 
 - ``ref-truth``: the max-coverage planner (``baselines.planner``) on the true targets (each one's
@@ -26,10 +26,10 @@ import numpy as np
 
 from baselines.base import Controller
 from baselines.planner import PlannerParams, next_step_mass, plan_moves
-from uav_marl.belief import motion_kernel, predict_probability
-from uav_marl.grid import disc_offsets
-from uav_marl.metrics import DIAGNOSTICS, EXPLORATION_RATE, OBSERVATION_RATE, OBSERVATION_RATE_STD, RETURNS
-from uav_marl.world import WorldCopy
+from uav_marl.sim.belief import motion_kernel, predict_probability
+from uav_marl.sim.grid import disc_offsets
+from uav_marl.sim.metrics import DIAGNOSTICS, EXPLORATION_RATE, OBSERVATION_RATE, OBSERVATION_RATE_STD, RETURNS
+from uav_marl.sim.world import WorldCopy
 
 
 class Reference(Controller):

@@ -22,8 +22,8 @@ import time
 import numpy as np
 
 import uav_marl
-from uav_marl.threads import limit_threads
-from uav_marl.world import World
+from uav_marl.common.threads import limit_threads
+from uav_marl.sim.world import World
 
 
 def sequential(config, batch: int, steps: int) -> float:

@@ -30,7 +30,7 @@ ENV_SNIPPET = r"""
 import json, sys, time
 import numpy as np
 import uav_marl
-from uav_marl.threads import limit_threads
+from uav_marl.common.threads import limit_threads
 limit_threads(1)  # what every process of the suite does first
 if sys.argv[1] == "80x80":  # bench_env.py's third scale
     config = uav_marl.ScenarioConfig(width=80, height=80, n_uavs=int(sys.argv[2]), n_targets=40)
@@ -56,12 +56,12 @@ BATCH_SNIPPET = r"""
 import json, sys, time
 import numpy as np
 import uav_marl
-from uav_marl.threads import limit_threads
+from uav_marl.common.threads import limit_threads
 limit_threads(1)  # what every process of the suite does first
 try:  # trees before the one batch-first world (issue 18) had uav_marl.batch.BatchedWorld
     from uav_marl.batch import BatchedWorld as World
 except ImportError:
-    from uav_marl.world import World
+    from uav_marl.sim.world import World
 config = uav_marl.get_scenario("train")
 batch, steps = int(sys.argv[1]), int(sys.argv[2])
 world = World(config, batch)

@@ -16,8 +16,8 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from uav_marl.policies import StateCNN
-from uav_marl.threads import limit_threads
+from uav_marl.common.threads import limit_threads
+from uav_marl.policy.networks import StateCNN
 
 
 def step_time(net, x) -> float:

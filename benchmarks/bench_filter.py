@@ -18,8 +18,8 @@ import time
 import numpy as np
 
 from uav_marl import SCENARIOS
-from uav_marl.threads import limit_threads
-from uav_marl.world import World
+from uav_marl.common.threads import limit_threads
+from uav_marl.sim.world import World
 
 SCALES = {"20x20, 5 UAVs, 10 targets": SCENARIOS["20x20"], "30x30, 5 UAVs, 15 targets": SCENARIOS["30x30"],
           "40x40, 10 UAVs, 20 targets": SCENARIOS["40x40"].replace(n_uavs=10)}

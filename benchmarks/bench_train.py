@@ -19,9 +19,10 @@ import time
 
 import torch
 
-from uav_marl import get_scenario, registry
-from uav_marl.learning import TrainParams, build_model, make_training_env
-from uav_marl.threads import limit_threads
+from uav_marl import get_scenario
+from uav_marl.common.threads import limit_threads
+from uav_marl.learn.train import TrainParams, build_model, make_training_env
+from uav_marl.methods import registry
 
 ALGORITHMS = registry.names("learned", variants=False)
 
@@ -32,8 +33,8 @@ def plain_sb3_ppo(config, params: TrainParams):
     from stable_baselines3.common.policies import MultiInputActorCriticPolicy
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from uav_marl.policies import policy_kwargs as masked_kwargs
-    from uav_marl.vec_env import TrainingEnv
+    from uav_marl.envs.vec_env import TrainingEnv
+    from uav_marl.policy.networks import policy_kwargs as masked_kwargs
 
     markov = ss.pettingzoo_env_to_vec_env_v1(TrainingEnv(config))
     venv = ss.concat_vec_envs_v1(markov, params.n_envs, num_cpus=0, base_class="stable_baselines3")

@@ -39,7 +39,7 @@ from agilerl.algorithms import IPPO
 from agilerl.vector.dummy_vec_env import PzDummyVecEnv
 from pettingzoo.utils import BaseParallelWrapper
 
-from uav_marl import uav_search_track_v0
+from uav_marl.envs import uav_search_track_v0
 
 
 class MaskFix(BaseParallelWrapper):

@@ -37,7 +37,7 @@ from benchmarl.experiment.callback import Callback
 from benchmarl.models import CnnConfig
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
-from uav_marl import uav_search_track_v0
+from uav_marl.envs import uav_search_track_v0
 
 
 class UavTask(PettingZooClass):

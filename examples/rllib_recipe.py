@@ -37,7 +37,7 @@ from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 from ray.rllib.examples.rl_modules.classes.action_masking_rlm import ActionMaskingTorchRLModule
 from ray.tune.registry import register_env
 
-from uav_marl import uav_search_track_v0
+from uav_marl.envs import uav_search_track_v0
 
 
 class UavEnv(ParallelPettingZooEnv):

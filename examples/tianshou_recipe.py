@@ -41,7 +41,7 @@ from tianshou.env.pettingzoo_env import PettingZooEnv
 from tianshou.utils.net.common import Net
 from tianshou.utils.torch_utils import policy_within_training_step
 
-from uav_marl import uav_search_track_v0
+from uav_marl.envs import uav_search_track_v0
 
 
 def make_env(max_steps: int) -> PettingZooEnv:

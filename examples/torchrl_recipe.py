@@ -23,7 +23,7 @@ from torchrl.envs.utils import check_env_specs
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
-from uav_marl import uav_search_track_v0
+from uav_marl.envs import uav_search_track_v0
 
 OBS = ("uav", "observation", "observation")
 MASK = ("uav", "action_mask")

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import uav_marl
-from uav_marl.world import COPY_ARRAYS, World, WorldCopy
+from uav_marl.sim.world import COPY_ARRAYS, World, WorldCopy
 
 CASES = [
     uav_marl.get_scenario("train"),

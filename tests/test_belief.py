@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from uav_marl import belief
+from uav_marl.sim import belief
 
 LN9 = math.log(9.0)  # ln(0.9 / 0.1)
 

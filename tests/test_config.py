@@ -74,7 +74,7 @@ def test_extreme_sensor_works_and_stays_finite():
     while env.agents:
         obs, *_ = env.step({a: 3 for a in env.agents})
     assert np.isfinite(env.world.log_odds).all()
-    assert np.abs(env.world.log_odds).max() <= uav_marl.belief.Q_MAX
+    assert np.abs(env.world.log_odds).max() <= uav_marl.sim.belief.Q_MAX
     for o in obs.values():
         assert np.isfinite(o).all() and (o >= 0).all() and (o <= 1).all()
 

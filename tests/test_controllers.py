@@ -7,9 +7,9 @@ import pytest
 
 import uav_marl
 from baselines import make_controller
-from uav_marl import registry
-from uav_marl.evaluation import EpisodeTask, run_episode
-from uav_marl.world import TeamKnowledge
+from uav_marl.bench.commands import EpisodeTask, run_episode
+from uav_marl.methods import registry
+from uav_marl.sim.world import TeamKnowledge
 
 NAMES = list(registry.names("heuristic"))
 

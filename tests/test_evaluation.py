@@ -4,8 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from uav_marl import evaluation as ev
-from uav_marl.evaluation import EpisodeTask, run_tasks
+from uav_marl.bench import commands as ev
+from uav_marl.bench.commands import EpisodeTask, run_tasks
 
 
 def tasks(methods=("random", "aco"), uavs=(2, 3), episodes=2, max_steps=20):
@@ -66,7 +66,7 @@ def test_same_seed_same_targets_for_every_method(tmp_path):
         paths.append(np.array(steps))
     np.testing.assert_array_equal(paths[0], paths[1])
     # The harness's own rollout meets the same targets too.
-    from uav_marl.rollout import run_episodes
+    from uav_marl.sim.rollout import run_episodes
 
     seen = []
     run_episodes(ev.make_predictor("random"), uav_marl.get_scenario("20x20", 3), [42], "random",
@@ -278,7 +278,7 @@ def test_workers_are_capped_at_the_work_and_the_cores(monkeypatch):
             seen["workers"] = max_workers
             raise RuntimeError("stop")
 
-    from uav_marl import runner
+    from uav_marl.bench import runner
 
     monkeypatch.setattr(runner, "ProcessPoolExecutor", Pool)
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
@@ -298,7 +298,7 @@ BAD_ACTIONS = {"fractional": 2.7, "too large": 9, "negative": -1, "nan": float("
 @pytest.mark.parametrize("kind", list(BAD_ACTIONS))
 def test_a_controller_returning_bad_actions_is_named_not_truncated(kind, tmp_path):
     from baselines.base import Controller
-    from uav_marl import registry
+    from uav_marl.methods import registry
 
     value = BAD_ACTIONS[kind]
 
@@ -326,8 +326,8 @@ def test_fields_added_later_leave_a_models_params_tag_as_it_was(tmp_path):
     import dataclasses
     import json
 
-    from uav_marl.harness import IMITATION_DEFAULTS, LATER_DEFAULTS, model_identity
-    from uav_marl.runs import TrainParams
+    from uav_marl.bench.harness import IMITATION_DEFAULTS, LATER_DEFAULTS, model_identity
+    from uav_marl.learn.runs import TrainParams
 
     defaults = dataclasses.asdict(TrainParams())
     assert {k: defaults[k] for k in {**IMITATION_DEFAULTS, **LATER_DEFAULTS}} == {**IMITATION_DEFAULTS,

@@ -76,7 +76,7 @@ def test_ablation_trains_each_variant_and_compares_on_fresh_seeds(tmp_path, monk
 
 
 def test_report_counts_the_points_where_a_variant_reaches_the_heuristics(tmp_path):
-    from uav_marl.report import fig7_section
+    from uav_marl.experiments.report import fig7_section
 
     rows = []
     for n, obs in ((4, {"acmommt": 0.5, "aco": 0.4, "mappo-tuned": 0.45}),
@@ -94,7 +94,7 @@ def test_report_counts_the_points_where_a_variant_reaches_the_heuristics(tmp_pat
 
 
 def test_kickstart_tables_count_points_at_or_above_both_heuristics_and_who_dominates(tmp_path):
-    from uav_marl.report import against_heuristics, write_report
+    from uav_marl.experiments.report import against_heuristics, write_report
 
     def row(method, n, o, e):
         return {"method": method, "action_mode": "native" if method in ("acmommt", "aco", "greedy") else "spread",

@@ -1,12 +1,12 @@
-"""The Bayes-filter belief beside the paper's maps (``uav_marl.belief.filter_step``, ``belief_filter``)."""
+"""The Bayes-filter belief beside the paper's maps (``uav_marl.sim.belief.filter_step``, ``belief_filter``)."""
 
 import numpy as np
 import pytest
 from scipy import ndimage
 
-from uav_marl import belief
-from uav_marl.config import ScenarioConfig, get_scenario
-from uav_marl.world import World
+from uav_marl.sim import belief
+from uav_marl.sim.config import ScenarioConfig, get_scenario
+from uav_marl.sim.world import World
 
 
 def test_motion_kernel_of_the_paper_speed():

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from uav_marl import ScenarioConfig, registry
-from uav_marl.env import UavSearchTrackEnv
-from uav_marl.imitation import (
+from uav_marl import ScenarioConfig
+from uav_marl.envs.search_track import UavSearchTrackEnv
+from uav_marl.learn.imitation import (
     CriticWarmupCallback,
     actor_parameters,
     clone,
@@ -17,8 +17,9 @@ from uav_marl.imitation import (
     demo_seeds,
     distill_weight,
 )
-from uav_marl.learning import RunSpec, TrainParams, build_model, make_training_env, train
-from uav_marl.rollout import run_episodes
+from uav_marl.learn.train import RunSpec, TrainParams, build_model, make_training_env, train
+from uav_marl.methods import registry
+from uav_marl.sim.rollout import run_episodes
 
 TINY = dict(n_envs=2, n_steps=8, batch_size=24, n_epochs=1, features_dim=16, channels=4, hidden=16, lstm_hidden=8)
 SMALL = ScenarioConfig(width=9, height=7, n_uavs=3, n_targets=3, max_steps=12)
@@ -82,14 +83,14 @@ def test_distillation_weight_decays_linearly_to_zero():
 
 
 def test_a_distillation_floor_above_the_weight_is_refused():
-    from uav_marl.runs import TrainParams
+    from uav_marl.learn.runs import TrainParams
 
     with pytest.raises(ValueError, match="distill_floor must be in"):
         TrainParams(teacher="aco", distill_coef=0.5, distill_floor=0.6)
 
 
 def test_the_env_labels_each_step_with_the_teachers_action():
-    from uav_marl.vec_env import TrainingEnv
+    from uav_marl.envs.vec_env import TrainingEnv
 
     env = TrainingEnv(SMALL, teacher="acmommt")
     teacher = registry.get("acmommt").make_predictor()
@@ -117,7 +118,7 @@ def test_critic_warmup_freezes_the_actor_only():
 
 @pytest.mark.parametrize("floor", [0.0, 0.5])
 def test_past_its_schedule_the_distillation_acts_only_above_a_floor(floor):
-    from uav_marl.imitation import DistillationCallback
+    from uav_marl.learn.imitation import DistillationCallback
 
     params = TrainParams(**TINY, teacher="acmommt", distill_coef=1.0, distill_until=1, distill_floor=floor)
     venv = make_training_env(SMALL, "mappo", params)  # labels every step with the teacher's action
@@ -136,7 +137,7 @@ def test_past_its_schedule_the_distillation_acts_only_above_a_floor(floor):
 def test_in_the_dagger_phase_only_the_distillation_moves_the_actor(algo):
     """Actor frozen for PPO (as in the critic warm-up): the distillation still moves it and leaves
     it frozen; from rollouts ending at or before its ``start`` nothing is distilled."""
-    from uav_marl.imitation import DistillationCallback, set_actor_trainable
+    from uav_marl.learn.imitation import DistillationCallback, set_actor_trainable
 
     params = TrainParams(**TINY, teacher="acmommt", distill_coef=1.0, distill_floor=1.0, dagger_until=10**6)
     venv = make_training_env(SMALL, algo, params)
@@ -216,7 +217,7 @@ def test_kickstart_run_curve_starts_at_the_clone_and_distills(tmp_path):
 
 
 def test_imitation_only_run_and_extension(tmp_path, capsys):
-    from uav_marl.errors import UsageError
+    from uav_marl.common.errors import UsageError
 
     base = dict(algo="ippo", scenario="train", seed=0, out=str(tmp_path), eval_every=16, eval_episodes=1,
                 final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=8))

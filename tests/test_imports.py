@@ -1,5 +1,6 @@
-"""Imports go one way: config -> world -> env -> controllers and policies -> harness -> learning,
-tuning, experiments -> cli. Every import is read (function-level ones too), so none hides a cycle."""
+"""Imports go one way, package by package: common -> sim -> methods -> envs and policy -> the
+controllers -> bench -> learn -> tuning and experiments -> cli. Every import is read (function-level
+ones too), so none hides a cycle; inside a package the modules form no cycle either."""
 
 import ast
 from pathlib import Path
@@ -8,38 +9,39 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: Layer of each module of the suite; a module may import only strictly lower layers.
+#: Layer of each package (or module) of the suite; a module may import its own package and strictly
+#: lower layers.
 LAYERS = {
-    "uav_marl.errors": 0, "uav_marl.paths": 0, "uav_marl.threads": 0, "uav_marl.locks": 0, "uav_marl.memory": 0,
-    "uav_marl.seeds": 0,
-    "uav_marl.config": 1,
-    "uav_marl.registry": 2,
-    "uav_marl.belief": 3, "uav_marl.rewards": 3, "uav_marl.metrics": 3,
-    "uav_marl.grid": 3.5, "uav_marl.world": 4,
-    "uav_marl.render": 5,
-    "uav_marl.env": 6, "uav_marl.wrappers": 6.2, "uav_marl.uav_search_track_v0": 6.5,
-    "uav_marl": 7,  # the package: re-exports config, belief, env
-    "uav_marl.rollout": 8, "uav_marl.vec_env": 8, "uav_marl.policies": 8, "uav_marl.predictors": 8.2,
-    "baselines.base": 8, "baselines.perception": 8.5, "baselines.acmommt": 9, "baselines.aco": 9.5,
-    "baselines.lawnmower": 9.5, "baselines.greedy": 9.5, "baselines.planner": 9, "baselines.references": 9.5,
-    "baselines": 10,
-    "uav_marl.harness": 10.6, "uav_marl.store": 10.7, "uav_marl.stats": 10.8, "uav_marl.plots": 10.8,
-    "uav_marl.runner": 10.9, "uav_marl.evaluation": 11,
-    "uav_marl.imitation": 10.5, "uav_marl.improve": 10.5,
-    "uav_marl.runs": 11.5, "uav_marl.callbacks": 11.8,
-    "uav_marl.learning": 12,
-    "tuning": 13, "tuning.samplers": 13, "tuning.storage": 13, "tuning.pruning": 13.2, "tuning.study": 13.5,
-    "uav_marl.report": 13.2, "uav_marl.convergence": 13.3, "uav_marl.figures": 13.3, "uav_marl.ablation": 13.4,
-    "uav_marl.ceiling": 13.1, "uav_marl.experiments": 13.5,
-    "uav_marl.cli": 14, "uav_marl.__main__": 15,
+    "uav_marl.common": 0,
+    "uav_marl.sim": 1,
+    "uav_marl.methods": 2,
+    "uav_marl.envs": 3, "uav_marl.policy": 3,
+    "uav_marl": 3.5,  # the package: re-exports the scenario, the belief and the environments
+    "baselines": 4,
+    "uav_marl.bench": 5,
+    "uav_marl.learn": 6,
+    "tuning": 7, "uav_marl.experiments": 7,
+    "uav_marl.cli": 8, "uav_marl.__main__": 9,
 }
 
 
 def modules():
     for folder in ("uav_marl", "baselines", "tuning"):
-        for path in sorted((ROOT / folder).glob("*.py")):
-            name = folder if path.stem == "__init__" else f"{folder}.{path.stem}"
-            yield name, path
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            yield ".".join(parts[:-1] if parts[-1] == "__init__" else parts), path
+
+
+MODULES = dict(modules())
+
+
+def unit(module: str) -> str:
+    """The layered package (or module) ``module`` belongs to."""
+    parts = module.split(".")
+    for n in range(len(parts), 0, -1):
+        if ".".join(parts[:n]) in LAYERS:
+            return ".".join(parts[:n])
+    raise KeyError(module)
 
 
 def imported(path: Path) -> set[str]:
@@ -50,25 +52,64 @@ def imported(path: Path) -> set[str]:
             names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             # ``from pkg import sub`` imports the submodule ``pkg.sub``; ``from pkg import obj`` the package.
-            subs = [f"{node.module}.{a.name}" for a in node.names if f"{node.module}.{a.name}" in LAYERS]
+            subs = [f"{node.module}.{a.name}" for a in node.names if f"{node.module}.{a.name}" in MODULES]
             names = subs if len(subs) == len(node.names) else [node.module] + subs
         else:
             continue
-        out |= {n for n in names if n in LAYERS}
+        out |= {n for n in names if n in MODULES}
     return out
 
 
 def test_every_module_has_a_layer():
-    assert {name for name, _ in modules()} <= set(LAYERS)
+    for name in MODULES:
+        unit(name)
 
 
-@pytest.mark.parametrize("name,path", list(modules()), ids=[n for n, _ in modules()])
+@pytest.mark.parametrize("name,path", list(MODULES.items()), ids=list(MODULES))
 def test_imports_only_lower_layers(name, path):
-    wrong = sorted(m for m in imported(path) if m != name and LAYERS[m] >= LAYERS[name])
-    assert not wrong, f"{name} (layer {LAYERS[name]}) imports {wrong}, which are not below it"
+    here = unit(name)
+    wrong = sorted(m for m in imported(path) if unit(m) != here and LAYERS[unit(m)] >= LAYERS[here])
+    assert not wrong, f"{name} ({here}, layer {LAYERS[here]}) imports {wrong}, which are not below it"
 
 
-@pytest.mark.parametrize("name,path", list(modules()), ids=[n for n, _ in modules()])
+def test_no_import_cycle_inside_a_package():
+    graph = {name: {m for m in imported(path) if m != name and unit(m) == unit(name)}
+             for name, path in MODULES.items()}
+    done, stack = set(), []
+
+    def visit(name):
+        if name in stack:
+            raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(name):] + [name]))
+        if name in done:
+            return
+        stack.append(name)
+        for other in sorted(graph[name]):
+            visit(other)
+        stack.pop()
+        done.add(name)
+
+    for name in sorted(graph):
+        visit(name)
+
+
+def test_the_flat_layout_names_still_import_as_the_same_modules():
+    import importlib
+    import sys
+    import warnings
+
+    import uav_marl
+
+    for old, new in uav_marl.MOVED.items():
+        assert f"uav_marl.{new}" in MODULES, new
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            assert importlib.import_module(f"uav_marl.{old}") is importlib.import_module(f"uav_marl.{new}")
+    sys.modules.pop("uav_marl.world")  # imported again, the old path warns
+    with pytest.warns(DeprecationWarning, match="uav_marl.sim.world"):
+        import uav_marl.world  # noqa: F401
+
+
+@pytest.mark.parametrize("name,path", list(MODULES.items()), ids=list(MODULES))
 def test_no_module_imports_another_modules_private_names(name, path):
     """``from uav_marl.x import _y`` would read another module's private name; the names a module
     shares are public."""
@@ -85,7 +126,7 @@ def test_no_module_imports_another_modules_private_names(name, path):
 PRIVATE_ALLOWED = {"os._exit"}
 
 
-@pytest.mark.parametrize("name,path", list(modules()), ids=[n for n, _ in modules()])
+@pytest.mark.parametrize("name,path", list(MODULES.items()), ids=list(MODULES))
 def test_no_module_reads_another_objects_private_attributes(name, path):
     """``obj._x`` on anything but ``self`` / ``cls`` / ``super()`` (a subclass overriding its base's
     hook, as SB3 policies do) reads another object's internals (as

@@ -1,4 +1,4 @@
-"""The fitted-critic step (``uav_marl.improve``): labels on branched worlds, the critic, the exact merge,
+"""The fitted-critic step (``uav_marl.learn.improve``): labels on branched worlds, the critic, the exact merge,
 and the step inside ``uav-marl train``."""
 
 import json
@@ -8,8 +8,8 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from uav_marl import ScenarioConfig, registry
-from uav_marl.improve import (
+from uav_marl import ScenarioConfig
+from uav_marl.learn.improve import (
     Improved,
     LabelledRows,
     fit_critic,
@@ -17,9 +17,10 @@ from uav_marl.improve import (
     load_chunks,
     merge,
 )
-from uav_marl.learning import RunSpec, train
-from uav_marl.policies import policy_kwargs
-from uav_marl.predictors import actor_observation_space, export_policy, load_policy
+from uav_marl.learn.train import RunSpec, train
+from uav_marl.methods import registry
+from uav_marl.policy.networks import policy_kwargs
+from uav_marl.policy.predictors import actor_observation_space, export_policy, load_policy
 
 TINY = dict(n_envs=2, n_steps=8, batch_size=24, n_epochs=1, features_dim=16, channels=4, hidden=8, lstm_hidden=8)
 SMALL = ScenarioConfig(width=8, height=7, n_uavs=2, n_targets=3, max_steps=9, obs_size=5)
@@ -110,7 +111,7 @@ def test_the_step_needs_the_paper_layout_and_a_feed_forward_policy(tmp_path):
         registry.get("mappo-fpi-aco").make_params({"layout": "sb3"})
     with pytest.raises(ValueError, match="improve_tau must be > 0"):
         registry.get("mappo-fpi-aco").make_params({"improve_tau": 0})
-    from uav_marl.errors import UsageError
+    from uav_marl.common.errors import UsageError
 
     with pytest.raises(UsageError, match="needs a feed-forward policy"):
         train(RunSpec("rmappo", "train", seed=0, timesteps=8, out=str(tmp_path),
@@ -118,7 +119,7 @@ def test_the_step_needs_the_paper_layout_and_a_feed_forward_policy(tmp_path):
 
 
 def test_labels_of_another_start_are_set_aside_not_reused(tmp_path):
-    from uav_marl.improve import improve_run
+    from uav_marl.learn.improve import improve_run
 
     params = registry.get("mappo-fpi-aco").make_params({**TINY, "improve_episodes": 2, "improve_horizon": 2,
                                                         "improve_epochs": 1})

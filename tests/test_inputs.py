@@ -6,8 +6,8 @@ import warnings
 import pytest
 
 import uav_marl
-from uav_marl import registry
 from uav_marl.cli import main
+from uav_marl.methods import registry
 
 
 @pytest.mark.parametrize("seed", [-1, 1.5, "3", True])
@@ -63,8 +63,8 @@ def test_damaged_weights_with_a_matching_hash_are_one_line_and_never_advise_unpi
     import numpy as np
     import torch
 
-    from uav_marl.paths import models_dir
-    from uav_marl.predictors import load_policy
+    from uav_marl.common.paths import models_dir
+    from uav_marl.policy.predictors import load_policy
 
     def torch_saved(obj):  # a torch file holding an object other than tensors (weights_only refuses it)
         buf = io.BytesIO()
@@ -92,8 +92,8 @@ def test_damaged_weights_with_a_matching_hash_are_one_line_and_never_advise_unpi
 
 def test_a_damaged_normaliser_is_named_not_its_intact_model(tmp_path, capsys):
     """A run folder of an earlier release: an intact SB3 zip beside a damaged ``vecnormalize_*.pkl``."""
-    from uav_marl.learning import _load_checkpoint, check_train_params, make_training_env, train
-    from uav_marl.runs import RunSpec
+    from uav_marl.learn.runs import RunSpec
+    from uav_marl.learn.train import _load_checkpoint, check_train_params, make_training_env, train
 
     tiny = {"n_envs": 2, "n_steps": 8, "batch_size": 16, "n_epochs": 1, "features_dim": 16, "channels": 4,
             "hidden": 8}
@@ -122,7 +122,7 @@ def test_an_output_that_cannot_be_synced_is_refused_before_any_episode(tmp_path,
     import errno
     import os
 
-    from uav_marl import store
+    from uav_marl.bench import store
 
     link = tmp_path / "null.csv"
     link.symlink_to("/dev/null")
@@ -148,7 +148,7 @@ def test_a_run_folder_has_one_writer_and_a_stale_lock_is_taken_over(tmp_path, ca
     import json
     import os
 
-    from uav_marl.locks import FileLock
+    from uav_marl.common.locks import FileLock
 
     tiny = json.dumps({"ippo": {"n_envs": 2, "n_steps": 8, "batch_size": 16, "n_epochs": 1, "features_dim": 16,
                        "channels": 4, "hidden": 8}})
@@ -170,9 +170,9 @@ def test_a_run_folder_has_one_writer_and_a_stale_lock_is_taken_over(tmp_path, ca
 
 
 def test_sizes_are_bounded_by_the_memory_budget_not_fixed_maxima(monkeypatch):
-    from uav_marl.config import make_config
-    from uav_marl.memory import MEMORY_ENV, memory_budget
-    from uav_marl.world import World
+    from uav_marl.common.memory import MEMORY_ENV, memory_budget
+    from uav_marl.sim.config import make_config
+    from uav_marl.sim.world import World
 
     monkeypatch.setenv(MEMORY_ENV, "4")
     assert memory_budget() == 4 * 2**30
@@ -182,7 +182,7 @@ def test_sizes_are_bounded_by_the_memory_budget_not_fixed_maxima(monkeypatch):
     with pytest.raises(ValueError, match="n_uavs"):
         uav_marl.parallel_env(big)
     monkeypatch.setenv(MEMORY_ENV, "100")  # a bigger machine: the same world would be allowed
-    from uav_marl.memory import check_world
+    from uav_marl.common.memory import check_world
 
     check_world(10000, 20, 20)
     monkeypatch.setenv(MEMORY_ENV, "4")
@@ -196,8 +196,8 @@ def test_sizes_are_bounded_by_the_memory_budget_not_fixed_maxima(monkeypatch):
 
 
 def test_a_chunk_of_episodes_holds_as_many_world_copies_as_fit(monkeypatch):
-    from uav_marl.harness import EpisodeTask, chunks
-    from uav_marl.memory import MEMORY_ENV, world_bytes
+    from uav_marl.bench.harness import EpisodeTask, chunks
+    from uav_marl.common.memory import MEMORY_ENV, world_bytes
 
     tasks = [EpisodeTask("random", "train", 5, seed) for seed in range(16)]
     assert [len(c) for c in chunks(tasks)] == [16]
@@ -215,7 +215,7 @@ def test_training_sizes_that_cannot_fit_are_one_line_before_anything_is_written(
     import json
     import shutil
 
-    from uav_marl.memory import MEMORY_ENV
+    from uav_marl.common.memory import MEMORY_ENV
 
     monkeypatch.setenv(MEMORY_ENV, "8")
     usage = collections.namedtuple("usage", "total used free")
@@ -228,7 +228,7 @@ def test_training_sizes_that_cannot_fit_are_one_line_before_anything_is_written(
 
 
 def test_evaluate_with_more_uavs_than_fit_is_refused_before_any_episode(tmp_path, monkeypatch, capsys):
-    from uav_marl.memory import MEMORY_ENV
+    from uav_marl.common.memory import MEMORY_ENV
 
     monkeypatch.setenv(MEMORY_ENV, "4")
     out = tmp_path / "e.csv"
@@ -241,8 +241,8 @@ def test_a_policy_file_edited_to_another_size_is_refused_before_it_is_built(tmp_
     import json
     import shutil
 
-    from uav_marl.paths import models_dir
-    from uav_marl.predictors import load_policy
+    from uav_marl.common.paths import models_dir
+    from uav_marl.policy.predictors import load_policy
 
     for suffix in (".json", ".pt"):
         shutil.copy(models_dir() / "ippo" / f"seed_0{suffix}", tmp_path / f"seed_0{suffix}")
@@ -257,7 +257,7 @@ def test_a_policy_file_edited_to_another_size_is_refused_before_it_is_built(tmp_
 def test_a_damaged_labelled_chunk_is_named_with_what_to_do(tmp_path):
     import numpy as np
 
-    from uav_marl.improve import load_chunks
+    from uav_marl.learn.improve import load_chunks
 
     np.savez_compressed(tmp_path / "chunk_0.npz", a=np.arange(3))
     (tmp_path / "chunk_8.npz").write_bytes(b"PK\x03\x04" + b"\x00" * 40)
@@ -290,5 +290,5 @@ def test_the_env_factory_pickles_as_a_function_does():
     import functools
     import pickle
 
-    made = pickle.loads(pickle.dumps(functools.partial(uav_marl.env, "train", max_steps=5)))()
+    made = pickle.loads(pickle.dumps(functools.partial(uav_marl.envs.search_track, "train", max_steps=5)))()
     assert made.possible_agents[0] == "uav_0"

@@ -6,16 +6,17 @@ import numpy as np
 import pytest
 import torch
 
-from uav_marl import ScenarioConfig, registry
-from uav_marl.learning import (
+from uav_marl import ScenarioConfig
+from uav_marl.envs.vec_env import make_vec_env
+from uav_marl.learn.train import (
     RunSpec,
     TrainParams,
     build_model,
     make_training_env,
     train,
 )
-from uav_marl.predictors import load_policy, load_sb3_policy
-from uav_marl.vec_env import make_vec_env
+from uav_marl.methods import registry
+from uav_marl.policy.predictors import load_policy, load_sb3_policy
 
 ALGORITHMS = registry.names("learned")
 
@@ -110,7 +111,7 @@ def test_truncation_bootstraps_the_value():
 
 
 def test_masked_actions_never_sampled():
-    from uav_marl.grid import N_ACTIONS
+    from uav_marl.sim.grid import N_ACTIONS
 
     params = TrainParams(**TINY)
     venv = make_training_env(SMALL, "ippo", params)
@@ -137,7 +138,7 @@ def test_masked_actions_never_sampled():
 
 @pytest.mark.parametrize("algo", ["ippo", "rmappo"])
 def test_the_mask_is_read_from_the_observation_each_distribution_is_made_from(algo):
-    from uav_marl.grid import N_ACTIONS
+    from uav_marl.sim.grid import N_ACTIONS
 
     params = TrainParams(**TINY)
     venv = make_training_env(SMALL, algo, params)
@@ -211,7 +212,7 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
     assert shipped.recurrent == registry.get(algo).recurrent
     assert json.loads(own.read_text())["parameters"] < sum(
         p.numel() for p in trusted.policy.parameters())  # the critic is not shipped
-    from uav_marl.rollout import run_episodes
+    from uav_marl.sim.rollout import run_episodes
 
     config = ScenarioConfig(width=30, height=30, n_uavs=3, n_targets=5, max_steps=15,
                             **registry.get(algo).eval_overrides())  # what the variant observes
@@ -272,7 +273,7 @@ def test_resume_continues_from_checkpoint_and_falls_back_past_a_damaged_one(tmp_
     evals = curve[(curve.source == "eval") & (curve.action_mode == "argmax")]
     assert evals["env_steps"].is_monotonic_increasing and not evals["env_steps"].duplicated().any()
     assert evals["env_steps"].max() >= 64 and (run / "model.zip").exists()
-    from uav_marl.errors import UsageError
+    from uav_marl.common.errors import UsageError
 
     with pytest.raises(UsageError, match="exists; pass --resume"):
         train(RunSpec(timesteps=64, **base), progress=False)
@@ -284,7 +285,7 @@ def test_resume_continues_from_checkpoint_and_falls_back_past_a_damaged_one(tmp_
 
 
 def test_bad_train_params_named():
-    from uav_marl.learning import check_train_params
+    from uav_marl.learn.train import check_train_params
 
     with pytest.raises(TypeError, match="lr"):
         check_train_params("ippo", {"lr": 1})
@@ -306,7 +307,7 @@ def test_nan_loss_stops_training_with_floating_point_error(tmp_path, monkeypatch
 
 
 def test_model_files_are_checked_against_the_method(tmp_path):
-    from uav_marl.evaluation import HarnessError, make_predictor
+    from uav_marl.bench.commands import HarnessError, make_predictor
 
     spec = RunSpec("ippo", "train", seed=0, timesteps=16, out=str(tmp_path), params=dict(TINY), eval_every=16,
                    eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=10))
@@ -356,7 +357,7 @@ def test_cartpole_model_is_refused(tmp_path):
     import gymnasium as gym
     from stable_baselines3 import PPO
 
-    from uav_marl.evaluation import HarnessError, make_predictor
+    from uav_marl.bench.commands import HarnessError, make_predictor
 
     PPO("MlpPolicy", gym.make("CartPole-v1"), n_steps=16, batch_size=16).save(tmp_path / "cartpole.zip")
     with pytest.raises(HarnessError, match="not a uav-marl model"):
@@ -368,8 +369,8 @@ def test_the_cheaper_critic_trains_exactly_like_the_pooling_one():
     update (so Fig. 4 is the same with either critic); only the time differs (bench_critic.py)."""
     from stable_baselines3 import PPO
 
-    from uav_marl import policies
-    from uav_marl.config import get_scenario
+    from uav_marl.policy import networks as policies
+    from uav_marl.sim.config import get_scenario
 
     config = get_scenario("train").replace(max_steps=20)
     params = TrainParams(**TINY)
@@ -391,7 +392,7 @@ def test_resume_keeps_the_runs_cadence_and_settings_and_says_when_it_starts_over
     import shutil
 
     from uav_marl.cli import main
-    from uav_marl.errors import UsageError
+    from uav_marl.common.errors import UsageError
 
     params = tmp_path / "p.json"
     params.write_text(json.dumps({"ippo": TINY}))
@@ -436,7 +437,7 @@ def test_window_cnn_serves_sb3s_cnn_policy_on_a_plain_supersuit_vec_env(layout):
     from stable_baselines3 import PPO
 
     import uav_marl
-    from uav_marl.policies import WindowCNN
+    from uav_marl.policy.networks import WindowCNN
 
     env = uav_marl.parallel_env(width=9, height=7, n_uavs=3, n_targets=3, max_steps=12, **layout)
     venv = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), 2, num_cpus=0, base_class="stable_baselines3")
@@ -453,7 +454,7 @@ def test_window_cnn_serves_sb3s_cnn_policy_on_a_plain_supersuit_vec_env(layout):
 def test_image_layout_is_inferred_where_it_can_be_and_refused_where_it_cannot():
     from gymnasium import spaces
 
-    from uav_marl.policies import image_input
+    from uav_marl.policy.networks import image_input
 
     def layout(shape, **kw):
         return image_input(spaces.Box(0.0, 1.0, shape, dtype=np.float32), ("obs",), **kw)[1:]
@@ -481,7 +482,7 @@ def test_init_from_starts_a_new_run_at_another_runs_weights_and_normaliser(tmp_p
 
 
     from uav_marl.cli import main
-    from uav_marl.errors import UsageError
+    from uav_marl.common.errors import UsageError
 
     cadence = dict(eval_every=16, eval_episodes=1, final_eval_episodes=1, checkpoint_every=16,
                    overrides=dict(max_steps=10))
@@ -497,7 +498,7 @@ def test_init_from_starts_a_new_run_at_another_runs_weights_and_normaliser(tmp_p
     assert init["source_env_steps"] == 32 and init["source_algo"] == "ippo" and init["reward_normaliser"]
     assert json.loads((run / "run.json").read_text())["init_from"] == str(source)
     assert not (run / "imitation.json").exists()  # the source's weights, not a clone
-    from uav_marl.runs import read_checkpoint
+    from uav_marl.learn.runs import read_checkpoint
 
     start, start_tensors = read_checkpoint(run / "checkpoints" / "state_000000000.json")
     end, end_tensors = read_checkpoint(source / "checkpoints" / "state_000000032.json")
@@ -532,8 +533,8 @@ def test_init_from_starts_a_new_run_at_another_runs_weights_and_normaliser(tmp_p
 
 def test_a_missing_curve_value_is_written_alike_before_and_after_a_resume_rewrites_the_curve(tmp_path):
     """The appender and the resume's rewrite (pandas) write a missing entropy the same way."""
-    from uav_marl.learning import _truncate_curve
-    from uav_marl.runs import CURVE_FIELDS, append_curve
+    from uav_marl.learn.runs import CURVE_FIELDS, append_curve
+    from uav_marl.learn.train import _truncate_curve
 
     path = tmp_path / "learning_curve.csv"
     row = {"env_steps": 10, "source": "eval", "observation_rate": 0.5, "entropy": float("nan")}
@@ -577,7 +578,7 @@ def _interrupting(monkeypatch, where: str, at: int):
 
             monkeypatch.setattr(cls, "train", train_then_crash)
         return []
-    import uav_marl.imitation as imitation
+    import uav_marl.learn.imitation as imitation
 
     original_clone = imitation.clone
 
@@ -625,7 +626,7 @@ def test_a_run_interrupted_and_resumed_ends_bit_for_bit_as_the_uninterrupted_one
 
 def test_an_sb3_checkpoint_of_an_earlier_release_still_resumes_and_says_so_once(tmp_path, capsys):
     """The committed runs of earlier releases hold ``model_*.zip`` and ``vecnormalize_*.pkl``."""
-    from uav_marl.learning import _load_checkpoint, check_train_params, make_training_env
+    from uav_marl.learn.train import _load_checkpoint, check_train_params, make_training_env
 
     base = dict(algo="ippo", scenario="train", seed=0, out=str(tmp_path), params=dict(TINY), eval_every=16,
                 eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=8))

@@ -91,7 +91,7 @@ def test_pettingzoo_suites_on_the_other_layouts(layout):
 
     from pettingzoo.test import max_cycles_test, seed_test
 
-    from uav_marl import uav_search_track_v0 as versioned
+    from uav_marl.envs import uav_search_track_v0 as versioned
 
     grid = dict(width=13, height=8, n_uavs=3, n_targets=4, max_steps=40, **layout)
     parallel_api_test(versioned.parallel_env(**grid), num_cycles=60)

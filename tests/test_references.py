@@ -7,11 +7,11 @@ import pytest
 
 from baselines.planner import PlannerParams, disc_sums, plan_moves
 from baselines.references import coverage_bound, reachable
-from uav_marl import registry
-from uav_marl.config import get_scenario
-from uav_marl.grid import disc_offsets
-from uav_marl.rollout import run_episodes
-from uav_marl.world import TeamKnowledge, WorldCopy
+from uav_marl.methods import registry
+from uav_marl.sim.config import get_scenario
+from uav_marl.sim.grid import disc_offsets
+from uav_marl.sim.rollout import run_episodes
+from uav_marl.sim.world import TeamKnowledge, WorldCopy
 
 REFERENCES = registry.names("reference")
 
@@ -19,7 +19,7 @@ REFERENCES = registry.names("reference")
 def test_references_are_their_own_kind_and_never_teachers():
     assert set(REFERENCES) == {"ref-truth", "ref-indisc", "ref-indisc-m0", "ref-bound"}
     assert not set(REFERENCES) & set(registry.names("heuristic"))
-    from uav_marl.runs import TrainParams
+    from uav_marl.learn.runs import TrainParams
 
     with pytest.raises(ValueError, match="teacher"):
         TrainParams(teacher="ref-truth")

@@ -8,8 +8,8 @@ import textwrap
 import pandas as pd
 import pytest
 
-from uav_marl import registry
 from uav_marl.cli import main
+from uav_marl.methods import registry
 
 TOY = textwrap.dedent('''
     """A toy controller living outside the package: always heads east, or stays."""
@@ -18,7 +18,7 @@ TOY = textwrap.dedent('''
     import numpy as np
 
     from baselines.base import Controller
-    from uav_marl.registry import register
+    from uav_marl.methods.registry import register
 
 
     @dataclass(frozen=True)
@@ -91,8 +91,8 @@ def variant():
 
 
 def test_a_variant_is_one_registration_over_its_base(variant):
-    from uav_marl.evaluation import EpisodeTask
-    from uav_marl.learning import RunSpec
+    from uav_marl.bench.commands import EpisodeTask
+    from uav_marl.learn.train import RunSpec
 
     base = registry.get("mappo")
     assert (variant.algorithm, variant.policy, variant.centralised, variant.recurrent, variant.sampler) == \
@@ -176,7 +176,7 @@ def test_plugin_reaches_a_fresh_command_line(toy, tmp_path):
 
 
 def test_the_tuned_method_carries_the_committed_studys_best_parameters():
-    from uav_marl.paths import results_dir
+    from uav_marl.common.paths import results_dir
 
     best = json.loads((results_dir() / "tuning" / "mappo-shared-refresh__train__sum" / "best_params.json").read_text())
     spec = registry.get("mappo-tuned")
@@ -187,7 +187,7 @@ def test_the_tuned_method_carries_the_committed_studys_best_parameters():
 
 PLUGIN_CASES = {  # module text -> what the one line says
     "raise RuntimeError('boom')": "failed to load: RuntimeError: boom",
-    "from uav_marl.registry import register\nfrom baselines.base import RandomController, NoParams\n"
+    "from uav_marl.methods.registry import register\nfrom baselines.base import RandomController, NoParams\n"
     "register('acmommt', kind='heuristic', predictor=RandomController, params=NoParams)":
         "'acmommt' is already registered",
     None: "is not found",
@@ -220,7 +220,7 @@ def test_a_plugin_in_the_current_folder_needs_no_pythonpath_and_no_sampler(tmp_p
     import shutil
 
     (tmp_path / "cwd_plugin.py").write_text(
-        "from uav_marl.registry import register\nfrom baselines.base import RandomController, NoParams\n"
+        "from uav_marl.methods.registry import register\nfrom baselines.base import RandomController, NoParams\n"
         "register('cwd-random', kind='heuristic', predictor=RandomController, params=NoParams)\n")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["UAV_MARL_PLUGINS"] = "cwd_plugin"
@@ -234,8 +234,8 @@ def test_a_plugin_in_the_current_folder_needs_no_pythonpath_and_no_sampler(tmp_p
 
 
 def test_the_quick_benchmark_runs_a_fixed_set_whatever_else_is_registered(monkeypatch):
-    from uav_marl.evaluation import benchmark_tasks
-    from uav_marl.harness import available_methods
+    from uav_marl.bench.commands import benchmark_tasks
+    from uav_marl.bench.harness import available_methods
 
     def quick():
         return [m for m in available_methods() if registry.get(m).in_quick_benchmark]

@@ -5,12 +5,13 @@ import pandas as pd
 import pytest
 import torch
 
-from uav_marl import ScenarioConfig, registry
-from uav_marl.env import UavSearchTrackEnv
-from uav_marl.evaluation import EpisodeTask, make_predictor, read_rows, run_tasks, summarize
-from uav_marl.learning import TrainParams, build_model, make_training_env, policy_predictor
-from uav_marl.paths import shipped_models
-from uav_marl.rollout import EpisodeStats, colocated_rank, controller_seed, is_policy, run_episodes, select_actions
+from uav_marl import ScenarioConfig
+from uav_marl.bench.commands import EpisodeTask, make_predictor, read_rows, run_tasks, summarize
+from uav_marl.common.paths import shipped_models
+from uav_marl.envs.search_track import UavSearchTrackEnv
+from uav_marl.learn.train import TrainParams, build_model, make_training_env, policy_predictor
+from uav_marl.methods import registry
+from uav_marl.sim.rollout import EpisodeStats, colocated_rank, controller_seed, is_policy, run_episodes, select_actions
 
 TINY = dict(n_envs=2, n_steps=8, batch_size=16, n_epochs=1, features_dim=16, channels=4, hidden=8, lstm_hidden=8)
 CONFIG = ScenarioConfig(width=12, height=10, n_uavs=3, n_targets=4, max_steps=25)
@@ -109,7 +110,7 @@ def test_batched_heuristic_episodes_equal_the_env_path(method):
 
 
 def test_action_mode_is_recorded_and_never_mixed(tmp_path):
-    from uav_marl.learning import RunSpec, train
+    from uav_marl.learn.train import RunSpec, train
 
     spec = RunSpec("ippo", "train", 0, 16, str(tmp_path / "runs"), dict(TINY), eval_every=16, eval_episodes=1,
                    final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=10))
@@ -135,7 +136,7 @@ def test_action_mode_is_recorded_and_never_mixed(tmp_path):
 @pytest.mark.parametrize("method", [m for m in registry.names("learned")
                                     if registry.get(m).variant_of is None or shipped_models(m)])
 def test_a_shipped_model_of_each_algorithm_runs_through_the_harness(method):
-    from uav_marl.evaluation import default_models, run_chunk
+    from uav_marl.bench.commands import default_models, run_chunk
 
     models = default_models(method)
     seeds = 3 if registry.get(method).variant_of else 5

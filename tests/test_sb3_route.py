@@ -9,7 +9,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 import uav_marl
 from uav_marl import action_mask_observation_v0
-from uav_marl.vec_env import UavVecEnv, sb3_vec_env
+from uav_marl.envs.vec_env import UavVecEnv, sb3_vec_env
 
 
 class OffGridCounter(BaseParallelWrapper):
@@ -39,7 +39,7 @@ def small_env(**kw):
 def test_maskable_ppo_trains_on_the_readme_vec_env_and_never_leaves_the_grid():
     from sb3_contrib import MaskablePPO
 
-    from uav_marl.policies import WindowCNN
+    from uav_marl.policy.networks import WindowCNN
 
     OffGridCounter.chosen = OffGridCounter.off_grid = 0
     venv = sb3_vec_env(OffGridCounter(small_env()), n_copies=2)
@@ -79,7 +79,7 @@ def test_sb3_vec_env_answers_what_sb3_asks():
 def test_sb3_vec_env_takes_what_supersuit_built():
     from stable_baselines3 import PPO
 
-    from uav_marl.policies import WindowCNN
+    from uav_marl.policy.networks import WindowCNN
 
     for base in ("gymnasium", "stable_baselines3"):
         built = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(small_env()), 2, base_class=base)
@@ -148,6 +148,6 @@ def test_uav_marl_env_is_the_module_and_still_makes_the_aec_env():
     assert module.UavSearchTrackEnv is uav_marl.UavSearchTrackEnv and module.parallel_env is uav_marl.parallel_env
     aec = uav_marl.env("train", max_steps=5)
     assert type(aec).__name__ == type(module.env("train")).__name__ and aec.possible_agents[0] == "uav_0"
-    from uav_marl import env
+    from uav_marl.envs import search_track as env
 
     assert env is module

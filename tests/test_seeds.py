@@ -1,8 +1,8 @@
-"""Every episode seed range of the suite is its own (``uav_marl.seeds``)."""
+"""Every episode seed range of the suite is its own (``uav_marl.common.seeds``)."""
 
 import itertools
 
-from uav_marl import seeds
+from uav_marl.common import seeds
 
 
 def test_no_two_seed_ranges_overlap_and_no_training_seed_is_an_evaluation_seed():
@@ -16,11 +16,11 @@ def test_no_two_seed_ranges_overlap_and_no_training_seed_is_an_evaluation_seed()
 
 def test_the_modules_draw_their_seeds_from_the_ranges():
     from tuning.study import HELDOUT_SEED_BASE
-    from uav_marl.ceiling import CEILING_SEED_BASE
-    from uav_marl.harness import SEED_BASE
-    from uav_marl.imitation import demo_seeds
-    from uav_marl.improve import IMPROVE_SEED_BASE
-    from uav_marl.runs import EVAL_SEED_BASE, FINAL_SEED_BASE
+    from uav_marl.bench.harness import SEED_BASE
+    from uav_marl.experiments.ceiling import CEILING_SEED_BASE
+    from uav_marl.learn.imitation import demo_seeds
+    from uav_marl.learn.improve import IMPROVE_SEED_BASE
+    from uav_marl.learn.runs import EVAL_SEED_BASE, FINAL_SEED_BASE
 
     assert (SEED_BASE, EVAL_SEED_BASE, FINAL_SEED_BASE, HELDOUT_SEED_BASE, CEILING_SEED_BASE, IMPROVE_SEED_BASE) == (
         seeds.BENCHMARK_SEED_BASE, seeds.EVAL_SEED_BASE, seeds.FINAL_SEED_BASE, seeds.HELDOUT_SEED_BASE,

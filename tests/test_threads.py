@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from uav_marl import threads
+from uav_marl.common import threads
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")

@@ -11,7 +11,7 @@ import optuna
 import pytest
 
 from tuning.samplers import params_of
-from uav_marl import registry
+from uav_marl.methods import registry
 
 QUICK = ["--scenario", "train", "--uavs", "2", "--episodes", "1"]
 
@@ -33,7 +33,7 @@ def finished(study):
 
 def test_every_method_has_a_sampler_whose_params_are_accepted():
     """Every contender (references show what is possible; they are not tuned)."""
-    from uav_marl.evaluation import check_method_params
+    from uav_marl.bench.commands import check_method_params
 
     for method in (m for m in registry.names() if not registry.get(m).reference):
         study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))

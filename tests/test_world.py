@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import uav_marl
-from uav_marl.grid import MOVES, disc_offsets
+from uav_marl.sim.grid import MOVES, disc_offsets
 
 
 def rollout(env, seed, steps=None, rng_seed=0):
@@ -230,8 +230,8 @@ def test_observation_windows():
 
 
 def test_windows_of_a_map_of_the_whole_copy_and_of_each_uavs_own():
-    from uav_marl.config import ScenarioConfig
-    from uav_marl.world import World
+    from uav_marl.sim.config import ScenarioConfig
+    from uav_marl.sim.world import World
 
     world = World(ScenarioConfig(width=11, height=9, n_uavs=3, n_targets=2, obs_size=5), 2)
     world.reset([3, 4])
@@ -317,7 +317,7 @@ def test_refresh_exploration_reward_pays_for_stale_cells():
 
 
 def test_coverage_reward_adds_up_to_the_exploration_rate_and_is_shared_per_cell():
-    from uav_marl.grid import disc_offsets
+    from uav_marl.sim.grid import disc_offsets
 
     config = uav_marl.ScenarioConfig(width=20, height=20, n_uavs=3, n_targets=2, max_steps=50,
                                      exploration_reward="coverage", w_explore=2.0)
@@ -341,7 +341,7 @@ def test_coverage_reward_adds_up_to_the_exploration_rate_and_is_shared_per_cell(
 
 
 def test_observation_summary_channels_are_block_means_of_the_whole_maps():
-    from uav_marl.grid import block_means
+    from uav_marl.sim.grid import block_means
 
     env = uav_marl.parallel_env(width=21, height=14, n_uavs=2, n_targets=3, obs_summary=True)
     obs, _ = env.reset(seed=1)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import optuna
 
-from uav_marl.callbacks import EvaluationCallback
+from uav_marl.learn.callbacks import EvaluationCallback
 
 
 class TrialEvalCallback(EvaluationCallback):

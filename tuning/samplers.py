@@ -1,8 +1,8 @@
-"""Search spaces, one sampler per method (the rl-baselines3-zoo way); ``uav_marl.registry`` names
+"""Search spaces, one sampler per method (the rl-baselines3-zoo way); ``uav_marl.methods.registry`` names
 each method's sampler.
 
 Each sampler maps an Optuna trial to the parameter dict of that method (``baselines`` Params for
-the heuristics, ``uav_marl.learning.TrainParams`` for the learned ones).
+the heuristics, ``uav_marl.learn.train.TrainParams`` for the learned ones).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def sample_ppo_params(trial: optuna.Trial) -> dict[str, Any]:
 
 
 def sample_bc_params(trial: optuna.Trial) -> dict[str, Any]:
-    """Behaviour cloning (``uav_marl.imitation``): passes, step size, minibatch."""
+    """Behaviour cloning (``uav_marl.learn.imitation``): passes, step size, minibatch."""
     return {
         "bc_epochs": trial.suggest_int("bc_epochs", 4, 16),
         "bc_learning_rate": trial.suggest_float("bc_learning_rate", 3e-4, 3e-3, log=True),
@@ -141,6 +141,6 @@ def sample_random_params(trial: optuna.Trial) -> dict[str, Any]:
 
 def params_of(trial: optuna.trial.FrozenTrial, method: str) -> dict[str, Any]:
     """The method's parameter dict for a finished trial (re-derived through the sampler)."""
-    from uav_marl import registry
+    from uav_marl.methods import registry
 
     return registry.get(method).sample(optuna.trial.FixedTrial(trial.params))

@@ -10,7 +10,7 @@ from typing import Any
 
 import optuna
 
-from uav_marl.errors import UsageError
+from uav_marl.common.errors import UsageError
 
 DEFAULT_DIR = Path("runs/tuning")
 DEFAULT_STORAGE = f"sqlite:///{DEFAULT_DIR / 'studies.db'}"

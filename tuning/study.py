@@ -33,10 +33,7 @@ from optuna.trial import TrialState
 
 from tuning.samplers import params_of
 from tuning.storage import DEFAULT_DIR, looks_like_url, open_storage, redact, resolve_storage_url
-from uav_marl import registry, seeds
-from uav_marl.config import SCENARIOS
-from uav_marl.errors import UsageError
-from uav_marl.evaluation import (
+from uav_marl.bench.commands import (
     DEFAULT_ACTION_MODE,
     SEED_BASE,
     EpisodeTask,
@@ -47,8 +44,12 @@ from uav_marl.evaluation import (
     save_figure,
     write_atomic,
 )
-from uav_marl.learning import RunSpec, TrainingStopped, train
-from uav_marl.rollout import ACTION_MODES
+from uav_marl.common import seeds
+from uav_marl.common.errors import UsageError
+from uav_marl.learn.train import RunSpec, TrainingStopped, train
+from uav_marl.methods import registry
+from uav_marl.sim.config import SCENARIOS
+from uav_marl.sim.rollout import ACTION_MODES
 
 # Heartbeat retries and fail_stale_trials are stable in practice but flagged experimental.
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
@@ -113,7 +114,7 @@ class Objective:
 
     def _train(self, trial: optuna.Trial, params: dict[str, Any]):
         from tuning.pruning import TrialEvalCallback
-        from uav_marl.predictors import load_policy
+        from uav_marl.policy.predictors import load_policy
 
         spec = RunSpec(self.method, "train", seed=trial.number, timesteps=self.timesteps,
                        out=str(self.out_dir / "runs" / f"trial_{trial.number:04d}"), params=params,
@@ -330,7 +331,7 @@ def _tune(args) -> None:
         print(table.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
 
 
-#: Held-out episode seeds (every seed range: ``uav_marl.seeds``).
+#: Held-out episode seeds (every seed range: ``uav_marl.common.seeds``).
 HELDOUT_SEED_BASE = seeds.HELDOUT_SEED_BASE
 
 
@@ -340,8 +341,8 @@ def heldout_comparison(method: str, params: dict[str, Any], scenario: str, uavs:
     and ``heldout_summary.csv`` (means and the paired difference with a 95% bootstrap interval)."""
     import pandas as pd
 
-    from uav_marl.evaluation import params_tag, read_rows, run_tasks
-    from uav_marl.stats import paired_difference
+    from uav_marl.bench.commands import params_tag, read_rows, run_tasks
+    from uav_marl.bench.stats import paired_difference
 
     tasks = [EpisodeTask(method, scenario, n, HELDOUT_SEED_BASE + k, p)
              for p in (None, params) for n in uavs for k in range(episodes)]
@@ -363,7 +364,7 @@ def add_commands(sub) -> None:
                        description="Optuna study of one method's parameters, evaluated by the harness; "
                                    "reruns continue the study.",
                        epilog="example: uav-marl tune --method aco --trials 50 --jobs 2 --heldout 20")
-    t.add_argument("--method", required=True, choices=registry.names(), help="method name (uav_marl.registry)")
+    t.add_argument("--method", required=True, choices=registry.names(), help="method name (uav_marl.methods.registry)")
     t.add_argument("--trials", type=int, default=50, help="finished trials the study ends with, in all")
     t.add_argument("--jobs", type=int, default=1, help="worker processes on this machine")
     t.add_argument("--storage", default=None, help="Optuna storage URL (default: sqlite:///runs/tuning/studies.db)")

@@ -10,7 +10,7 @@ import argparse
 import sys
 from typing import Sequence
 
-from uav_marl.errors import UsageError
+from uav_marl.common.errors import UsageError
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -35,9 +35,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_render(sub) -> None:
-    from uav_marl import registry
-    from uav_marl.config import SCENARIOS
-    from uav_marl.rollout import ACTION_MODES
+    from uav_marl.methods import registry
+    from uav_marl.sim.config import SCENARIOS
+    from uav_marl.sim.rollout import ACTION_MODES
 
     p = sub.add_parser("render", help="write an episode as an animated GIF (paper Fig. 5 style)",
                        description="Write one episode as an animated GIF: the same episode as the harness's "
@@ -59,9 +59,9 @@ def _add_render(sub) -> None:
 def _render(args) -> None:
     from tqdm import tqdm
 
-    from uav_marl.evaluation import EpisodeTask, cached_predictor, default_models
-    from uav_marl.render import gif_frame, save_gif
-    from uav_marl.rollout import run_episodes
+    from uav_marl.bench.commands import EpisodeTask, cached_predictor, default_models
+    from uav_marl.sim.render import gif_frame, save_gif
+    from uav_marl.sim.rollout import run_episodes
 
     config = _scenario(args.scenario, args.uavs)
     if args.seed < 0:
@@ -104,13 +104,13 @@ def _render(args) -> None:
 
 
 def registry_learned(method: str) -> bool:
-    from uav_marl import registry
+    from uav_marl.methods import registry
 
     return registry.get(method).learned
 
 
 def _scenario(name: str, n_uavs: int | None):
-    from uav_marl.config import get_scenario
+    from uav_marl.sim.config import get_scenario
 
     if n_uavs is not None and n_uavs < 1:
         raise UsageError(f"--uavs must be >= 1, got {n_uavs}")
@@ -125,7 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"uav-marl {uav_marl.__version__}")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     _add_render(sub)
-    from uav_marl import evaluation, experiments, learning
+    from uav_marl.bench import commands as evaluation
+    from uav_marl.experiments import commands as experiments
+    from uav_marl.learn import train as learning
 
     evaluation.add_commands(sub)
     learning.add_commands(sub)
@@ -139,10 +141,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     import warnings
 
-    from uav_marl.errors import PluginWarning
+    from uav_marl.common.errors import PluginWarning
 
     warnings.simplefilter("ignore", PluginWarning)  # said below, once, as one line
-    from uav_marl.registry import PLUGIN_ERRORS
+    from uav_marl.methods.registry import PLUGIN_ERRORS
 
     if PLUGIN_ERRORS:  # --help and --version still answer; nothing else runs without its plugins
         words = sys.argv[1:] if argv is None else list(argv)
@@ -156,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
-    from uav_marl.threads import limit_threads
+    from uav_marl.common.threads import limit_threads
 
     limit_threads(getattr(args, "threads", None) or 1)
     try:

@@ -1,0 +1,38 @@
+"""What the repository keeps: no pickle (every tracked ``.pt`` loads with ``weights_only=True``, no
+SB3 zip, no normaliser ``.pkl``) and tracked files under 80 MB, so that a layout change cannot break
+a committed result and a clone stays small."""
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+BUDGET_BYTES = 80 * 10**6
+
+
+def tracked() -> list[Path]:
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    return [ROOT / name for name in out.split("\0") if name and (ROOT / name).is_file()]
+
+
+def test_no_pickle_is_tracked():
+    pickles = [p.relative_to(ROOT) for p in tracked() if p.suffix in (".zip", ".pkl", ".pickle")]
+    assert not pickles, f"pickled files are tracked: {pickles[:5]}"
+
+
+def test_every_tracked_tensor_file_loads_without_unpickling_objects():
+    import torch
+
+    files = [p for p in tracked() if p.suffix == ".pt"]
+    assert files, "the shipped policies are .pt files"
+    for path in files:
+        torch.load(path, map_location="cpu", weights_only=True)  # raises on anything but tensors and containers
+
+
+def test_tracked_files_fit_the_budget():
+    total = sum(p.stat().st_size for p in tracked())
+    assert total < BUDGET_BYTES, f"tracked files hold {total / 1e6:.1f} MB, over the {BUDGET_BYTES / 1e6:.0f} MB budget"
