@@ -197,6 +197,9 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
     assert meta["timesteps_env"] == 40 and meta["timesteps_agent"] == 40 * 5
     assert meta["eval_modes"] == ["argmax", "sample", "spread"]
     assert meta["device"] == "cpu"  # the device the run trained on
+    from uav_marl.learn.runs import STAGES
+
+    assert meta["stages"] == list(STAGES)  # each stage recorded as it was done, in order
     import pandas as pd
 
     curve = pd.read_csv(run / "learning_curve.csv")
@@ -687,3 +690,28 @@ def test_episode_start_states_come_from_the_copies_not_the_step_count():
         restarted, *_ = again.step(actions)
     venv.close()
     again.close()
+
+
+def test_a_run_records_its_stages_and_an_extension_strikes_out_those_after_reinforce(tmp_path):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from uav_marl.learn.runs import STAGES, TrainingStopped
+
+    class StopAtOnce(BaseCallback):
+        def _on_step(self) -> bool:
+            return False
+
+    def spec(timesteps):
+        return RunSpec("ippo", "train", seed=0, timesteps=timesteps, out=str(tmp_path), params=TINY, eval_every=16,
+                       eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=8))
+
+    train(spec(16), progress=False)
+    record = spec(16).directory / "run.json"
+    assert json.loads(record.read_text())["stages"] == list(STAGES)
+    with pytest.raises(TrainingStopped):  # extended to 32 steps, stopped inside reinforce
+        train(spec(32), resume=True, progress=False, callbacks=[StopAtOnce()])
+    meta = json.loads(record.read_text())
+    assert meta["stages"] == ["start", "initial_evaluation"] and meta["extended"] == [{"from": 16, "to": 32}]
+    assert not (spec(32).directory / "final_eval.json").exists()  # set aside as final_eval_16.json
+    train(spec(32), resume=True, progress=False)
+    assert json.loads(record.read_text())["stages"] == list(STAGES)

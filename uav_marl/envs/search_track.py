@@ -23,7 +23,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from uav_marl.sim.belief import probability_from_log_odds
 from uav_marl.sim.config import ScenarioConfig, make_config
-from uav_marl.sim.grid import N_ACTIONS, observation_channels, state_channels
+from uav_marl.sim.grid import N_ACTIONS, check_team_actions, observation_channels, state_channels
 from uav_marl.sim.world import TeamKnowledge, World, first_episode_entropy
 
 RENDER_MODES = ("human", "rgb_array")
@@ -170,13 +170,8 @@ class UavSearchTrackEnv(ParallelEnv):
         """
         if not self.agents:
             raise RuntimeError("step_team() called on a finished episode; call reset() first")
-        act = np.asarray(actions)
-        if act.shape != (self.config.n_uavs,) or not np.issubdtype(act.dtype, np.integer):
-            raise ValueError(f"actions must be an integer array of shape ({self.config.n_uavs},), "
-                             f"got {act.dtype} {act.shape}")
-        if act.size and (act.min() < 0 or act.max() >= N_ACTIONS):
-            raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {act.tolist()}")
-        self._world.step(act.astype(np.int64, copy=False)[None], check=False)  # checked above
+        act = check_team_actions(actions, self.config.n_uavs)
+        self._world.step(act[None], check=False)  # checked above
         if self.world.t >= self.config.max_steps:
             self.agents = []
         if self.render_mode == "human":

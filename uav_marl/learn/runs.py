@@ -415,6 +415,82 @@ def latest_checkpoint(directory: Path) -> tuple[Path, int] | None:
 CADENCE_DEFAULTS = {"eval_every": 10_000, "eval_episodes": 5, "checkpoint_every": 10_000}
 
 
+def whole_rollouts(env_steps: int, params: TrainParams) -> int:
+    """The budget SB3 runs for ``env_steps``: whole rollouts, up to the first that reaches it."""
+    per_rollout = params.n_envs * params.n_steps
+    return -(-env_steps // per_rollout) * per_rollout
+
+
+def env_steps_of(model, n_uavs: int) -> int:
+    """Environment steps behind an SB3 model's ``num_timesteps`` (agent steps: one per UAV)."""
+    return model.num_timesteps // n_uavs
+
+
+#: A run's stages, in order (``uav_marl.learn.train``): the start (a fresh network, another run's
+#: weights or the clone of a teacher, as checkpoint 0, or the newest checkpoint on a resume), the
+#: evaluation at step 0, reinforcement learning to the budget, the final evaluation, the export of
+#: the policy and, with ``improve_episodes``, the fitted-critic step. ``run.json``'s ``stages``
+#: lists those done; extending a run to a larger budget strikes out those after ``reinforce``.
+STAGES = ("start", "initial_evaluation", "reinforce", "final_evaluation", "export", "improve")
+
+
+class RunFolder:
+    """A run's folder and its record: the one owner of its files' names and of ``run.json``, read
+    once and rewritten atomically (``write_json``)."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.record_path = self.path / "run.json"
+        self.curve = self.path / "learning_curve.csv"
+        self.checkpoints = self.path / "checkpoints"
+        self.model_zip = self.path / "model.zip"
+        self.policy_json = self.path / "policy.json"
+        self.final_eval = self.path / "final_eval.json"
+        self._record: dict | None = None
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    def has_record(self) -> bool:
+        return self._record is not None or self.record_path.exists()
+
+    def record(self) -> dict:
+        """``run.json`` (parsed on first use); a damaged one is refused in one line naming it."""
+        from uav_marl.common.errors import UsageError
+
+        if self._record is None:
+            try:
+                self._record = json.loads(self.record_path.read_text())
+                if not isinstance(self._record, dict):
+                    raise TypeError(f"a JSON {type(self._record).__name__}, not an object")
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError, TypeError) as exc:
+                self._record = None
+                raise UsageError(f"{self.record_path} cannot be read ({type(exc).__name__}: {exc}); remove the "
+                                 "run folder to start again") from None
+        return self._record
+
+    def write_record(self, record: dict) -> None:
+        write_json(self.record_path, record)
+        self._record = record
+
+    def done(self) -> list[str]:
+        """The stages recorded as done (none for a record of an earlier release, which kept none)."""
+        return list(self.record().get("stages", [])) if self.has_record() else []
+
+    def mark_done(self, stage: str) -> None:
+        if stage not in STAGES:
+            raise ValueError(f"unknown stage {stage!r}; the stages are {', '.join(STAGES)}")
+        record = self.record()
+        if stage not in record.get("stages", []):
+            self.write_record({**record, "stages": [*record.get("stages", []), stage]})
+
+    def finished(self) -> bool:
+        """The final evaluation and the model, as SB3's zip or (a committed run folder, which keeps
+        no pickle) the shipped-format policy."""
+        return self.final_eval.exists() and (self.model_zip.exists() or self.policy_json.exists())
+
+
 def write_json(path: Path, data: Any) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")

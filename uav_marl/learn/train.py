@@ -36,17 +36,21 @@ from uav_marl.learn.runs import (  # noqa: F401  (re-exported: the run's paramet
     EVAL_SEED_BASE,
     FINAL_SEED_BASE,
     LAYOUTS,
+    STAGES,
+    RunFolder,
     RunSpec,
     TrainingStopped,
     TrainParams,
     append_curve,
     check_train_params,
     checkpoints,
+    env_steps_of,
     evaluate_policy,
     latest_checkpoint,
     policy_predictor,
     run_name,
     save_checkpoint,
+    whole_rollouts,
     write_json,
 )
 from uav_marl.methods import registry
@@ -290,128 +294,200 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
 def _train_run(spec: RunSpec, config: ScenarioConfig, params, resume: bool, progress: bool,
                command_line: str | None, evaluation_class: type, evaluation_kwargs: dict[str, Any],
                callbacks: Sequence):
-    """``train`` with its checks done and the run folder's lock held (one writer per run folder)."""
-    from stable_baselines3.common.callbacks import CallbackList
-    from tqdm import tqdm
+    """``train`` with its checks done and the run folder's lock held (one writer per run folder):
+    open the run folder, then its stages in order (``uav_marl.learn.runs.STAGES``), each recorded
+    in ``run.json`` when done."""
+    run = _Run(spec, config, params, resume, progress, command_line, evaluation_class, evaluation_kwargs,
+               callbacks)
+    if run.open():
+        return run.final
+    try:
+        for stage in STAGES:
+            getattr(run, stage)()
+            run.folder.mark_done(stage)
+    finally:
+        run.venv.close()
+    write_json(run.folder.final_eval, run.final)
+    return run.final
 
-    from uav_marl.learn.callbacks import CheckpointCallback, ProgressCallback, RolloutCurveCallback, episode_starts
-    from uav_marl.learn.runs import FRESH_ENVS
 
-    run_dir = spec.directory
-    final_path = run_dir / "model.zip"
-    curve_path = run_dir / "learning_curve.csv"
-    meta_path = run_dir / "run.json"
-    if run_dir.exists() and not resume and any(run_dir.iterdir()):
-        raise UsageError(f"{run_dir} exists; pass --resume to continue it or choose another --out/--seed")
-    if resume and meta_path.exists():
-        spec = _check_same_run(meta_path, spec, params)
-    # Finished: the final evaluation and the model, as SB3's zip or (a committed run folder, which
-    # keeps no pickle) the shipped-format policy.
-    finished = final_path.exists() or (run_dir / "policy.json").exists()
-    if resume and finished and (run_dir / "final_eval.json").exists():
-        # (a run extended to a larger budget by ``_check_same_run`` has its final evaluation set aside)
-        print(f"{run_dir}: already finished")
-        return json.loads((run_dir / "final_eval.json").read_text())
-    cloning = params.teacher is not None and spec.init_from is None and not checkpoints(run_dir / "checkpoints")
-    try:  # what this run will allocate (and, cloning, stream to disk), before anything is written
-        check_training_size(spec.algo, config, params, run_folder=run_dir, demonstrations=cloning)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    run_dir.mkdir(parents=True, exist_ok=True)
-    n_uavs = config.n_uavs
+class _Run:
+    """One run's plan: what its stages share (the folder, the model, the env copies, the step it
+    starts from) and one method per stage, named as in ``STAGES``."""
 
-    venv = make_training_env(config, spec.algo, params)
-    start_steps = 0
-    loaded = (_load_checkpoint(run_dir, spec.algo, venv, params, spec.device, spec.seed, spec.tensorboard)
-              if resume else None)
-    if loaded is not None:
-        model, start_steps, venv = loaded
-        _truncate_curve(curve_path, start_steps)
-        print(f"resuming {run_dir.name} from {start_steps} env steps")
-    else:
-        if resume and checkpoints(run_dir / "checkpoints"):
-            raise UsageError(f"{run_dir}: no checkpoint loads; remove {run_dir} to start the run again")
-        if resume and meta_path.exists():
-            print(f"{run_dir.name}: no checkpoint to resume from; starting from 0 environment steps", file=sys.stderr)
-        if curve_path.exists():
-            curve_path.unlink()
-        model = build_model(spec.algo, venv, params, seed=spec.seed, device=spec.device,
-                            tensorboard_log=spec.tensorboard)
-        if spec.init_from is not None:  # another run's weights are checkpoint 0 (no cloning)
-            write_json(run_dir / "init.json", init_from_run(model, venv, spec.init_from, spec.algo, spec.device))
-            save_checkpoint(model, run_dir / "checkpoints", 0, keep=spec.keep_checkpoints, envs=FRESH_ENVS)
-        elif params.teacher is not None:  # imitation first; the clone is checkpoint 0
-            write_json(run_dir / "imitation.json", warm_start(model, spec, config, params, progress))
-            save_checkpoint(model, run_dir / "checkpoints", 0, keep=spec.keep_checkpoints, envs=FRESH_ENVS)
-    per_rollout = params.n_envs * params.n_steps
-    if not meta_path.exists():
-        meta = {
+    def __init__(self, spec: RunSpec, config: ScenarioConfig, params: TrainParams, resume: bool, progress: bool,
+                 command_line: str | None, evaluation_class: type, evaluation_kwargs: dict[str, Any],
+                 callbacks: Sequence):
+        self.spec, self.config, self.params, self.resume, self.progress = spec, config, params, resume, progress
+        self.command_line, self.callbacks = command_line, callbacks
+        self.evaluation_class, self.evaluation_kwargs = evaluation_class, evaluation_kwargs
+        self.folder = RunFolder(spec.directory)
+        self.n_uavs = config.n_uavs
+        self.target = whole_rollouts(spec.timesteps, params)  # SB3 stops after the rollout reaching the budget
+        self.model = self.venv = self.loaded = self.final = None
+        self.start_steps = 0
+
+    def open(self) -> bool:
+        """Refuse what cannot run, before anything is written; True when the run is already finished
+        (``self.final`` its final evaluation). Otherwise the env copies are made and, resuming, the
+        newest checkpoint that loads is loaded."""
+        spec, folder = self.spec, self.folder
+        if folder.path.exists() and not self.resume and any(folder.path.iterdir()):
+            raise UsageError(f"{folder.path} exists; pass --resume to continue it or choose another --out/--seed")
+        if self.resume and folder.has_record():
+            self.spec = spec = _check_same_run(folder, spec, self.params)
+        if self.resume and folder.finished():
+            # (a run extended to a larger budget by ``_check_same_run`` has its final evaluation set aside)
+            print(f"{folder.path}: already finished")
+            self.final = json.loads(folder.final_eval.read_text())
+            return True
+        cloning = self.params.teacher is not None and spec.init_from is None and not checkpoints(folder.checkpoints)
+        try:  # what this run will allocate (and, cloning, stream to disk), before anything is written
+            check_training_size(spec.algo, self.config, self.params, run_folder=folder.path, demonstrations=cloning)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        folder.path.mkdir(parents=True, exist_ok=True)
+        self.venv = make_training_env(self.config, spec.algo, self.params)
+        if self.resume:
+            self.loaded = _load_checkpoint(folder.path, spec.algo, self.venv, self.params, spec.device, spec.seed,
+                                           spec.tensorboard)
+        return False
+
+    def start(self) -> None:
+        """The model: the loaded checkpoint's, or a fresh network started from another run's weights
+        or cloned on the teacher (checkpoint 0); then the run's record, once."""
+        from uav_marl.learn.runs import FRESH_ENVS
+
+        spec, params, folder = self.spec, self.params, self.folder
+        if self.loaded is not None:
+            self.model, self.start_steps, self.venv = self.loaded
+            _truncate_curve(folder.curve, self.start_steps)
+            print(f"resuming {folder.name} from {self.start_steps} env steps")
+        else:
+            if self.resume and checkpoints(folder.checkpoints):
+                raise UsageError(f"{folder.path}: no checkpoint loads; remove {folder.path} to start the run again")
+            if self.resume and folder.has_record():
+                print(f"{folder.name}: no checkpoint to resume from; starting from 0 environment steps",
+                      file=sys.stderr)
+            if folder.curve.exists():
+                folder.curve.unlink()
+            self.model = build_model(spec.algo, self.venv, params, seed=spec.seed, device=spec.device,
+                                     tensorboard_log=spec.tensorboard)
+            if spec.init_from is not None:  # another run's weights are checkpoint 0 (no cloning)
+                write_json(folder.path / "init.json", init_from_run(self.model, self.venv, spec.init_from, spec.algo,
+                                                                    spec.device))
+                save_checkpoint(self.model, folder.checkpoints, 0, keep=spec.keep_checkpoints, envs=FRESH_ENVS)
+            elif params.teacher is not None:  # imitation first; the clone is checkpoint 0
+                write_json(folder.path / "imitation.json", warm_start(self.model, spec, self.config, params,
+                                                                      self.progress))
+                save_checkpoint(self.model, folder.checkpoints, 0, keep=spec.keep_checkpoints, envs=FRESH_ENVS)
+        if not folder.has_record():
+            folder.write_record(self.new_record())
+
+    def new_record(self) -> dict[str, Any]:
+        spec, params = self.spec, self.params
+        return {
             "algo": spec.algo, "scenario": spec.scenario, "seed": spec.seed, "timesteps_env": spec.timesteps,
-            "timesteps_agent": spec.timesteps * n_uavs, "rollout_env_steps": params.n_envs * params.n_steps,
+            "timesteps_agent": spec.timesteps * self.n_uavs, "rollout_env_steps": params.n_envs * params.n_steps,
             # SB3 collects whole rollouts: the run takes the budget up to the next rollout.
-            "timesteps_env_run": -(-spec.timesteps // per_rollout) * per_rollout,
+            "timesteps_env_run": self.target,
             "eval_modes": list(spec.eval_modes), **{name: getattr(spec, name) for name in CADENCE_DEFAULTS},
-            "init_from": spec.init_from, "keep_checkpoints": spec.keep_checkpoints, "device": str(model.device),
-            "config": config.to_dict(), "params": dataclasses.asdict(params),
-            "command_line": command_line or shlex.join(sys.argv), "versions": _versions(), "commit": code_commit(),
+            "init_from": spec.init_from, "keep_checkpoints": spec.keep_checkpoints, "device": str(self.model.device),
+            "config": self.config.to_dict(), "params": dataclasses.asdict(params),
+            "command_line": self.command_line or shlex.join(sys.argv), "versions": _versions(),
+            "commit": code_commit(),
         }
-        write_json(meta_path, meta)
 
-    bar = tqdm(total=spec.timesteps, initial=start_steps, desc=f"{spec.algo} seed {spec.seed}", unit="env step",
-               disable=not progress)
-    evaluation = evaluation_class(spec, config, curve_path, start_steps, **evaluation_kwargs)
-    safeguards = []
-    if params.critic_warmup or params.dagger_until:  # first: it decides whether PPO moves the actor
+    def initial_evaluation(self) -> None:
+        """The curve's step-0 rows (the teacher's too), for a run starting at step 0."""
+        from tqdm import tqdm
+
+        from uav_marl.learn.callbacks import ProgressCallback
+
+        self.bar = tqdm(total=self.spec.timesteps, initial=self.start_steps, unit="env step",
+                        desc=f"{self.spec.algo} seed {self.spec.seed}", disable=not self.progress)
+        self.evaluation = self.evaluation_class(self.spec, self.config, self.folder.curve, self.start_steps,
+                                                **self.evaluation_kwargs)
+        self.progress_callback = ProgressCallback(self.spec, self.config, self.bar)
+        if self.start_steps == 0:
+            if self.loaded is not None:  # resumed from the clone (checkpoint 0): its rows are redone
+                _truncate_curve(self.folder.curve, -1)
+            self.evaluation.init_callback(self.model)
+            if self.params.teacher is not None:
+                teacher_curve_row(self.params.teacher, self.config, self.evaluation.eval_seeds, self.folder.curve)
+            try:
+                self.evaluation.evaluate(0)
+            except BaseException:
+                self.bar.close()
+                raise
+
+    def reinforce(self) -> None:
+        """SB3's ``learn`` to the budget with the run's callbacks, then the checkpoint at the budget
+        (where a longer one would resume); a callback that stopped it raises ``TrainingStopped``."""
+        from stable_baselines3.common.callbacks import CallbackList
+
+        from uav_marl.learn.callbacks import CheckpointCallback, RolloutCurveCallback, episode_starts
+
+        spec, model, n_uavs = self.spec, self.model, self.n_uavs
+        callback = CallbackList([self.progress_callback, RolloutCurveCallback(spec, self.config, self.folder.curve),
+                                 self.evaluation, CheckpointCallback(spec, self.config, self.start_steps),
+                                 *safeguards(self.params, n_uavs), *self.callbacks])
+        remaining = max(self.target - self.start_steps, 0) * n_uavs
+        try:
+            if remaining:
+                model.tensorboard_log = spec.tensorboard  # a resumed model logs where this run says
+                model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=self.start_steps == 0,
+                            progress_bar=False, tb_log_name=self.folder.name)
+        finally:
+            self.bar.close()
+        if remaining and env_steps_of(model, n_uavs) >= self.target:
+            save_checkpoint(model, self.folder.checkpoints, env_steps_of(model, n_uavs), keep=spec.keep_checkpoints,
+                            envs=episode_starts(model, self.config))
+        if env_steps_of(model, n_uavs) < self.target:
+            raise TrainingStopped(f"{self.folder.name}: stopped by a callback at {env_steps_of(model, n_uavs)} "
+                                  "env steps")
+
+    def final_evaluation(self) -> None:
+        self.final = final_evaluation(self.model, self.spec.algo, self.config, self.spec.final_eval_episodes,
+                                      self.spec.eval_modes)
+
+    def export(self) -> None:
+        """SB3's zip (for SB3 users; not committed) and the policy in the shipped format."""
+        tmp = self.folder.path / ".model.tmp.zip"
+        self.model.save(tmp)
+        tmp.replace(self.folder.model_zip)
+        export_run_policy(self.model, self.spec, self.config, self.params, self.final)
+
+    def improve(self) -> None:
+        """With ``improve_episodes``: the run's policy.json becomes the improved policy (its start is
+        kept in ``improve/``)."""
+        if not self.params.improve_episodes:
+            return
+        from uav_marl.learn.improve import improve_run
+
+        spec, config, policy_json = self.spec, self.config, self.folder.policy_json
+        self.final = improve_run(policy_json, config, self.params, spec.seed, self.folder.path / "improve",
+                                 progress=self.progress,
+                                 evaluate=lambda pred: final_evaluation(None, spec.algo, config,
+                                                                        spec.final_eval_episodes, spec.eval_modes,
+                                                                        predictor=pred))
+        write_json(policy_json, {**json.loads(policy_json.read_text()), "final_eval": self.final})
+
+
+def safeguards(params: TrainParams, n_uavs: int) -> list:
+    """The imitation safeguards of a run's PPO, in the order they must run: the critic warm-up (or
+    DAgger phase) first, as it decides whether PPO moves the actor, then the distillation."""
+    found = []
+    if params.critic_warmup or params.dagger_until:
         from uav_marl.learn.imitation import CriticWarmupCallback
 
-        safeguards.append(CriticWarmupCallback(max(params.critic_warmup, params.dagger_until), n_uavs))
+        found.append(CriticWarmupCallback(max(params.critic_warmup, params.dagger_until), n_uavs))
     if params.distills:
         from uav_marl.learn.imitation import DistillationCallback
 
-        safeguards.append(DistillationCallback(params.distill_coef, params.distill_until, params.distill_epochs,
-                                               n_uavs, params.batch_size, params.distill_floor,
-                                               start=params.critic_warmup))
-    callback = CallbackList([ProgressCallback(spec, config, bar), RolloutCurveCallback(spec, config, curve_path),
-                             evaluation, CheckpointCallback(spec, config, start_steps), *safeguards, *callbacks])
-    # Whole rollouts: SB3 stops after the rollout that reaches the budget; ask for exactly that.
-    target = -(-spec.timesteps // per_rollout) * per_rollout
-    remaining = max(target - start_steps, 0) * n_uavs
-    try:
-        if start_steps == 0:
-            if loaded is not None:  # resumed from the clone (checkpoint 0): its rows are redone
-                _truncate_curve(curve_path, -1)
-            evaluation.init_callback(model)
-            if params.teacher is not None:
-                teacher_curve_row(params.teacher, config, evaluation.eval_seeds, curve_path)
-            evaluation.evaluate(0)
-        if remaining:
-            model.tensorboard_log = spec.tensorboard  # a resumed model logs where this run says
-            model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=start_steps == 0,
-                        progress_bar=False, tb_log_name=run_dir.name)
-    finally:
-        bar.close()
-    if remaining and model.num_timesteps // n_uavs >= target:  # where a longer budget would resume
-        save_checkpoint(model, run_dir / "checkpoints", model.num_timesteps // n_uavs, keep=spec.keep_checkpoints,
-                        envs=episode_starts(model, config))
-    if model.num_timesteps // n_uavs < target:
-        venv.close()
-        raise TrainingStopped(f"{run_dir.name}: stopped by a callback at {model.num_timesteps // n_uavs} env steps")
-    final = final_evaluation(model, spec.algo, config, spec.final_eval_episodes, spec.eval_modes)
-    tmp = run_dir / ".model.tmp.zip"
-    model.save(tmp)
-    tmp.replace(final_path)
-    policy_json = run_dir / "policy.json"
-    export_run_policy(model, spec, config, params, final)
-    if params.improve_episodes:  # the run's policy.json becomes the improved policy (its start: improve/)
-        from uav_marl.learn.improve import improve_run
-
-        final = improve_run(policy_json, config, params, spec.seed, run_dir / "improve", progress=progress,
-                            evaluate=lambda pred: final_evaluation(None, spec.algo, config, spec.final_eval_episodes,
-                                                                   spec.eval_modes, predictor=pred))
-        write_json(policy_json, {**json.loads(policy_json.read_text()), "final_eval": final})
-    write_json(run_dir / "final_eval.json", final)
-    venv.close()
-    return final
+        found.append(DistillationCallback(params.distill_coef, params.distill_until, params.distill_epochs, n_uavs,
+                                          params.batch_size, params.distill_floor, start=params.critic_warmup))
+    return found
 
 
 def init_from_run(model, venv, source: str | Path, algo: str, device: str = "cpu") -> dict:
@@ -516,57 +592,55 @@ def teacher_curve_row(teacher: str, config: ScenarioConfig, seeds: Sequence[int]
     return row
 
 
-def _check_same_run(meta_path: Path, spec: RunSpec, params: TrainParams) -> RunSpec:
+def _check_same_run(folder: RunFolder, spec: RunSpec, params: TrainParams) -> RunSpec:
     """A resume must continue the run that was started: same algorithm, scenario, parameters.
     Returns ``spec`` with the run's own ``keep_checkpoints`` where it gives none (a run started for
-    small folders stays small); another number is allowed, and recorded."""
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UsageError(f"{meta_path} cannot be read ({exc}); remove the run folder to start again") from None
+    small folders stays small); another number is allowed, and recorded. Nothing is written here
+    but the record's new budget or checkpoint count (``_extend_run``)."""
+    meta = folder.record()
     saved = meta.get("params", {})
     ours = dataclasses.asdict(params)
     changed = sorted(k for k in ours if k in saved and saved[k] != ours[k])
     if meta.get("algo") != spec.algo or meta.get("scenario") != spec.scenario or changed:
-        raise UsageError(f"{meta_path.parent} was started with other settings "
+        raise UsageError(f"{folder.path} was started with other settings "
                          f"({', '.join(changed) or 'algorithm/scenario'}); resume it with the same ones")
     for name in CADENCE_DEFAULTS:  # the learning curve keeps one spacing
         if name in meta and meta[name] != getattr(spec, name):
-            raise UsageError(f"{meta_path.parent} was started with --{name.replace('_', '-')} {meta[name]}; "
+            raise UsageError(f"{folder.path} was started with --{name.replace('_', '-')} {meta[name]}; "
                              f"resume it with the same (or omit the flag), got {getattr(spec, name)}")
     saved_steps = meta.get("timesteps_env")
     extend = isinstance(saved_steps, int) and 0 < saved_steps < spec.timesteps
     if not extend and saved_steps != spec.timesteps:
-        raise UsageError(f"{meta_path.parent} was started for {saved_steps} environment steps; resume it "
+        raise UsageError(f"{folder.path} was started for {saved_steps} environment steps; resume it "
                          f"with --timesteps {saved_steps} (or omit --timesteps), or a larger budget to extend it")
     # checked before anything is written: a refused resume leaves run.json as it was
     keep_changed = spec.keep_checkpoints is not None and spec.keep_checkpoints != meta.get("keep_checkpoints")
     if spec.keep_checkpoints is None:
         spec = dataclasses.replace(spec, keep_checkpoints=meta.get("keep_checkpoints"))
-    meta["keep_checkpoints"] = spec.keep_checkpoints
     if extend:
-        _extend_run(meta_path, meta, spec, params)  # writes run.json, the new number with it
+        _extend_run(folder, spec, params)
     elif keep_changed:
-        write_json(meta_path, meta)
+        folder.write_record({**meta, "keep_checkpoints": spec.keep_checkpoints})
     return spec
 
 
-def _extend_run(meta_path: Path, meta: dict, spec: RunSpec, params: TrainParams) -> None:
+def _extend_run(folder: RunFolder, spec: RunSpec, params: TrainParams) -> None:
     """A resume with a larger budget: the run continues from its last checkpoint to ``spec.timesteps``
-    (``run.json`` records each budget in ``extended``; a finished run's ``final_eval.json`` is kept
-    as ``final_eval_{steps}.json``). Learning rate and clip are constant, so nothing else depends on
-    the budget."""
-    run_dir = meta_path.parent
+    (``run.json`` records each budget in ``extended``, and strikes out the stages after
+    ``reinforce``; a finished run's ``final_eval.json`` is kept as ``final_eval_{steps}.json``).
+    Learning rate and clip are constant, so nothing else depends on the budget."""
+    meta = dict(folder.record())
     old = meta["timesteps_env"]
-    final = run_dir / "final_eval.json"
-    if final.exists():
-        final.replace(run_dir / f"final_eval_{old}.json")
-    per_rollout = params.n_envs * params.n_steps
+    if folder.final_eval.exists():
+        folder.final_eval.replace(folder.path / f"final_eval_{old}.json")
+    meta["keep_checkpoints"] = spec.keep_checkpoints
     meta["extended"] = [*meta.get("extended", []), {"from": old, "to": spec.timesteps}]
     meta["timesteps_env"], meta["timesteps_agent"] = spec.timesteps, spec.timesteps * spec.config().n_uavs
-    meta["timesteps_env_run"] = -(-spec.timesteps // per_rollout) * per_rollout
-    write_json(meta_path, meta)
-    print(f"{run_dir.name}: extending the run from {old} to {spec.timesteps} environment steps", file=sys.stderr)
+    meta["timesteps_env_run"] = whole_rollouts(spec.timesteps, params)
+    if "stages" in meta:
+        meta["stages"] = [s for s in meta["stages"] if STAGES.index(s) < STAGES.index("reinforce")]
+    folder.write_record(meta)
+    print(f"{folder.name}: extending the run from {old} to {spec.timesteps} environment steps", file=sys.stderr)
 
 
 def export_run_policy(model, spec: RunSpec, config: ScenarioConfig, params: TrainParams, final: dict) -> Path:
@@ -659,22 +733,22 @@ def _train(args) -> None:
     if args.bc_episodes is not None:
         params["bc_episodes"] = args.bc_episodes
     check_train_params(args.algo, params)
-    run_json = Path(args.out) / run_name(args.scenario, args.algo, args.seed) / "run.json"
+    folder = RunFolder(Path(args.out) / run_name(args.scenario, args.algo, args.seed))
     saved: dict[str, Any] = {}
     if args.resume:  # what was started, with the flags given here laid over it (a conflict is refused)
-        if not run_json.exists():
-            raise UsageError(f"--resume: {run_json.parent} holds no run (no run.json); check --algo, --scenario, "
+        if not folder.has_record():
+            raise UsageError(f"--resume: {folder.path} holds no run (no run.json); check --algo, --scenario, "
                              "--seed and --out, or drop --resume to start a new run")
+        saved = folder.record()
         try:
-            saved = json.loads(run_json.read_text())
             fields = {f.name for f in dataclasses.fields(TrainParams)}
             params = {**{k: v for k, v in saved["params"].items() if k in fields}, **params}
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, AttributeError, TypeError) as exc:
-            raise UsageError(f"{run_json} cannot be read ({type(exc).__name__}: {exc}); remove the run folder "
-                             "to start again") from None
+        except (KeyError, AttributeError, TypeError) as exc:
+            raise UsageError(f"{folder.record_path} cannot be read ({type(exc).__name__}: {exc}); remove the run "
+                             "folder to start again") from None
     init_from = args.init_from if args.init_from is not None else saved.get("init_from")
     if saved.get("init_from") is not None and init_from != saved["init_from"]:
-        raise UsageError(f"--init-from: {run_json.parent} was started from {saved['init_from']}; resume it with "
+        raise UsageError(f"--init-from: {folder.path} was started from {saved['init_from']}; resume it with "
                          f"the same (or omit the flag), got {init_from}")
     default = registry.get(args.algo).timesteps
     timesteps = args.timesteps if args.timesteps is not None else saved.get(

@@ -60,22 +60,30 @@ def pairwise_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt((diff**2).sum(axis=-1))
 
 
-def check_team_actions(actions, n_uavs: int, who: str = "actions") -> np.ndarray:
-    """``actions`` as an int64 array ``(n_uavs,)``: one whole number in 0..8 per UAV, or a
-    ``ValueError`` naming ``who`` and what it gave (never truncated, never an index error)."""
+def check_actions(actions, shape: tuple[int, ...], who: str = "actions") -> np.ndarray:
+    """``actions`` as an int64 array of ``shape``: whole numbers in 0..8, or a ``ValueError`` naming
+    ``who`` and what it gave (never truncated, never an index error). The one check of actions: the
+    world's (copies, UAVs), a team's (UAVs), a controller's answer."""
     try:
         arr = np.asarray(actions)
     except Exception:  # ragged lists and the like
-        raise ValueError(f"{who} must be {n_uavs} integers in 0..{N_ACTIONS - 1}, got {actions!r}") from None
-    if arr.shape != (n_uavs,) or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
-        raise ValueError(f"{who} must be {n_uavs} integers in 0..{N_ACTIONS - 1} (one per UAV), got "
+        raise ValueError(f"{who} must be an array of shape {shape} of integers in 0..{N_ACTIONS - 1}, "
+                         f"got {actions!r}") from None
+    if arr.shape != tuple(shape) or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype,
+                                                                                               np.floating)):
+        raise ValueError(f"{who} must be an array of shape {shape} of integers in 0..{N_ACTIONS - 1}, got "
                          f"{arr.dtype} of shape {arr.shape}: {str(actions)[:80]}")
     if np.issubdtype(arr.dtype, np.floating):
         if not np.isfinite(arr).all() or (arr != np.round(arr)).any():
-            raise ValueError(f"{who} must be whole numbers in 0..{N_ACTIONS - 1}, got {arr.tolist()}")
+            raise ValueError(f"{who} must be whole numbers in 0..{N_ACTIONS - 1}, got {str(arr.tolist())[:200]}")
     if arr.size and (arr.min() < 0 or arr.max() >= N_ACTIONS):
-        raise ValueError(f"{who} must be in 0..{N_ACTIONS - 1}, got {arr.tolist()}")
-    return arr.astype(np.int64)
+        raise ValueError(f"{who} must be in 0..{N_ACTIONS - 1}, got {str(arr.tolist())[:200]}")
+    return arr.astype(np.int64, copy=False)
+
+
+def check_team_actions(actions, n_uavs: int, who: str = "actions") -> np.ndarray:
+    """``actions`` as an int64 array ``(n_uavs,)``, one whole number in 0..8 per UAV (``check_actions``)."""
+    return check_actions(actions, (n_uavs,), who)
 
 
 def action_masks(positions: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -20,7 +20,6 @@ depend on the other copies of its world (tested).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -34,63 +33,17 @@ from uav_marl.sim.grid import (
     GridTables,
     batched_distance,
     block_means,
+    check_actions,
     observation_channels,
     state_channels,
 )
+from uav_marl.sim.views import COPY_ARRAYS, TeamKnowledge, WorldCopy  # noqa: F401  (TeamKnowledge: plugins import it here)
 
 
 def first_episode_entropy(seed_rng: np.random.Generator) -> int:
     """The entropy of the next episode from the env's seeded stream: ``reset(seed=s)`` fixes the
     episode and every later ``reset()`` without a seed."""
     return int(seed_rng.integers(0, 2**63 - 1))
-
-
-@dataclass(frozen=True)
-class TeamKnowledge:
-    """Every UAV's own knowledge at one step, stacked over UAVs (index ``i`` = ``uav_i``).
-
-    What a decentralised controller decides from: no target truth.
-
-    Attributes:
-        config: the scenario (known a priori: grid size, radii, sensor model, UAV count).
-        t: steps taken.
-        observations: ``(n, 3, L_o, L_o)`` local windows (the learned policies' input).
-        action_masks: ``(n, 9)`` int8, 1 = the move stays on the grid.
-        own_cells: ``(n, 2)`` each UAV's own cell ``(x, y)``.
-        neighbours: ``(n, n)`` bool, ``N_i,t`` (the UAVs ``i`` exchanged maps with this step).
-        probability: ``(n, W, H)`` fused target-probability maps ``P_i``.
-        search_status: ``(n, W, H)`` fused search-status maps ``E_i`` (step last sensed, 0 = never).
-        uav_locations: ``(n, W, H)`` fused UAV-location maps ``L_i``.
-        filtered: ``(n, W, H)`` each UAV's filtered belief (probability of a target per cell) when
-            the scenario keeps one (``belief_filter``), else ``None``.
-    """
-
-    config: ScenarioConfig
-    t: int
-    observations: np.ndarray
-    action_masks: np.ndarray
-    own_cells: np.ndarray
-    neighbours: np.ndarray
-    probability: np.ndarray
-    search_status: np.ndarray
-    uav_locations: np.ndarray
-    filtered: np.ndarray | None = None
-
-    @property
-    def n_uavs(self) -> int:
-        return self.config.n_uavs
-
-    def belief(self, which: str) -> np.ndarray:
-        """The target-probability maps ``(n, W, H)`` a controller reads: ``"paper"`` (``P_i``) or
-        ``"filter"`` (the filtered belief; a ``ValueError`` when the scenario keeps none)."""
-        if which == "paper":
-            return self.probability
-        if which == "filter":
-            if self.filtered is None:
-                raise ValueError("this controller reads the filtered belief: run it on a scenario with "
-                                 "belief_filter 'local' or 'team' (its registered variant sets it)")
-            return self.filtered
-        raise ValueError(f"belief must be 'paper' or 'filter', got {which!r}")
 
 
 def _check_positions(value, shape: tuple[int, int], size: tuple[int, int], name: str, integer: bool) -> np.ndarray:
@@ -188,11 +141,8 @@ class World:
         self.coverage = np.zeros((b, *self.shape), dtype=np.int64)  # F(x, y): last step covered
         self.target_observed_steps = np.zeros((b, c.n_targets), dtype=np.int64)
         self.local_exploration = np.zeros((b, n), dtype=np.float64)  # beta_i,t of eq. (37)
-        self._uav_uav = batched_distance(self.uav_positions, self.uav_positions)
-        adjacency = self._neighbours()
-        adjacency.setflags(write=False)
-        self._hood = belief.Neighbourhood(adjacency, check=False)
-        self.adjacency = self._hood.adjacency
+        self._hood = None
+        self._relink()
         self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self._hood, self.shape)
         self.rewards = np.zeros((b, n), dtype=np.float64)
         self.reward_parts = (np.zeros((b, n)), np.zeros((b, n)), np.zeros((b, n)))  # r1, r2, r3 of the last step
@@ -203,11 +153,20 @@ class World:
             prior = float(belief.logit(np.array(min(c.n_targets / c.n_cells, 0.5))))
             self.filter_log_odds = np.full((b, m, *self.shape), prior, dtype=belief.FILTER_DTYPE)
 
-    def _neighbours(self) -> np.ndarray:
-        """``N_i,t`` as a bool adjacency ``(B, n, n)`` with a true diagonal (``R_c = 0``: only it)."""
-        if self.config.comm_radius == 0:
-            return self._eye.copy()
-        return self._uav_uav <= self.config.comm_radius + 1e-9
+    def _relink(self, adjacency: np.ndarray | None = None) -> None:
+        """The UAVs' distances and their links ``N_i,t`` (a bool adjacency ``(B, n, n)`` with a true
+        diagonal; ``R_c = 0``: only it) from the current positions, or ``adjacency`` where given,
+        and the neighbourhood the fusion derives from them (kept while the links hold)."""
+        self._uav_uav = batched_distance(self.uav_positions, self.uav_positions)
+        if adjacency is None:
+            if self.config.comm_radius == 0:
+                adjacency = self._eye.copy()
+            else:
+                adjacency = self._uav_uav <= self.config.comm_radius + 1e-9
+        adjacency.setflags(write=False)  # the world's own: the neighbourhood need not copy it
+        if self._hood is None or not self._hood.same(adjacency):
+            self._hood = belief.Neighbourhood(adjacency, check=False)
+        self.adjacency = self._hood.adjacency
 
     # ------------------------------------------------------------------ dynamics
     def step(self, actions: np.ndarray, check: bool = True) -> None:
@@ -216,22 +175,20 @@ class World:
         (for callers that made it already, as the env does). The stages hand their products on as
         arguments: nothing of one step outlives it but the world's state."""
         if check:
-            self.check_actions(actions)
+            actions = self.check_actions(actions)
         stage = self._stage if self.timings is not None else _call
-        stage("motion", self._move, actions)
-        sensed, detections = stage("sensing+detections", self._sense)
-        paid, increments = stage("belief update+fusion", self._update_maps, sensed, detections)
+        stage("motion+clock", self._move_and_tick, actions)
+        sensed, detections = stage("links+sensing+detections", self._link_and_sense)
+        paid, increments = stage("belief update+fusion+exploration price", self._update_maps_and_price, sensed,
+                                 detections)
         if self.config.belief_filter != "none":
             stage("belief filter", self._filter, increments)
-        stage("metrics+rewards", self._score, paid)
+        stage("metrics+rewards+masks", self._score_and_mask, paid)
 
-    def check_actions(self, actions: np.ndarray) -> None:
-        """A ``ValueError`` unless ``actions`` is ``(B, n)`` with every value in 0..8."""
-        if np.shape(actions) != self._actions_shape:
-            raise ValueError(f"actions must be an integer array of shape {self._actions_shape} (copies, UAVs), "
-                             f"got shape {np.shape(actions)}")
-        if actions.min() < 0 or actions.max() >= N_ACTIONS:
-            raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {actions.min()}..{actions.max()}")
+    def check_actions(self, actions: np.ndarray) -> np.ndarray:
+        """``actions`` as int64 ``(B, n)``, or a ``ValueError`` unless every value is a whole number
+        in 0..8 (``grid.check_actions``)."""
+        return check_actions(actions, self._actions_shape, "actions (copies, UAVs)")
 
     def _stage(self, name: str, part, *args):
         """``part(*args)``, its seconds added to ``timings[name]`` (benchmarks/bench_env.py's split)."""
@@ -240,8 +197,9 @@ class World:
         self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - start
         return out
 
-    def _move(self, actions: np.ndarray) -> None:
-        """1. UAVs (an unavailable, off-grid action leaves the UAV where it is) and targets."""
+    def _move_and_tick(self, actions: np.ndarray) -> None:
+        """1. UAVs (an unavailable, off-grid action leaves the UAV where it is) and targets, then
+        the clock ``t`` advances."""
         allowed = self.masks.reshape(-1)[self._mask_base + actions].astype(bool)
         self.uav_positions = self.uav_positions + MOVES[actions] * allowed[..., None]
         self._move_targets()
@@ -278,8 +236,8 @@ class World:
         self.target_positions = np.minimum(new, self.tables.upper, out=new)
         self.target_cells = np.floor(self.target_positions).astype(np.int64)
 
-    def _sense(self) -> tuple[np.ndarray, np.ndarray]:
-        """2-3. Sensing areas ``S_i,t`` and neighbours ``N_i,t`` from the new positions, then the
+    def _link_and_sense(self) -> tuple[np.ndarray, np.ndarray]:
+        """2-3. Links ``N_i,t`` and sensing areas ``S_i,t`` from the new positions, then the
         detections: ``Z ~ Bernoulli(P_D)`` on target cells, ``Bernoulli(P_F)`` elsewhere, drawn for
         every disc cell on or off the grid (so the sensor stream does not depend on positions).
         Discs are written into maps padded by the disc radius by flat index (one scatter per array,
@@ -291,12 +249,7 @@ class World:
         sensed = np.zeros((self.batch, c.n_uavs, wp, hp), dtype=bool)
         sensed.reshape(-1)[self._row_base + within] = True
         sensed = sensed[:, :, pad : pad + w, pad : pad + h]
-        self._uav_uav = batched_distance(self.uav_positions, self.uav_positions)
-        adjacency = self._neighbours()
-        adjacency.setflags(write=False)  # the world's own: the neighbourhood need not copy it
-        if not self._hood.same(adjacency):  # what the fusion derives from it, reused while it holds
-            self._hood = belief.Neighbourhood(adjacency, check=False)
-        self.adjacency = self._hood.adjacency
+        self._relink()
         target_cells = self.target_cells
         occupied = np.zeros((self.batch, wp, hp), dtype=bool)
         occupied[self._copies, target_cells[..., 0] + pad, target_cells[..., 1] + pad] = True
@@ -307,7 +260,8 @@ class World:
         detections.reshape(-1)[(self._row_base + within)[hit]] = True
         return sensed, detections[:, :, pad : pad + w, pad : pad + h]
 
-    def _update_maps(self, sensed: np.ndarray, detections: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    def _update_maps_and_price(self, sensed: np.ndarray, detections: np.ndarray
+                               ) -> tuple[np.ndarray | None, np.ndarray]:
         """4. Section 4's update and fusion (``uav_marl.sim.belief``), and the global coverage ``F``;
         returns the refresh or coverage exploration reward where the scenario pays it (priced on the
         maps before this step's update, else ``None``) and this step's increments (14)."""
@@ -331,14 +285,15 @@ class World:
         self.filter_log_odds = belief.filter_step(self.filter_log_odds, belief.reading_log_likelihood(increments),
                                                   self._hood, belief.motion_kernel(c.target_speed), c.belief_filter)
 
-    def _score(self, paid: np.ndarray | None) -> None:
-        """5. Metrics (7) (``uav_marl.sim.metrics``) and rewards (35)-(38) (``uav_marl.sim.rewards``)."""
+    def _score_and_mask(self, paid: np.ndarray | None) -> None:
+        """5. Metrics (7) (``uav_marl.sim.metrics``) and rewards (35)-(38) (``uav_marl.sim.rewards``),
+        then the action masks of the new cells."""
         c = self.config
         uav_target = batched_distance(self.uav_positions, self.target_cells)  # (B, n, V)
         self.target_observed_steps += metrics.observed_targets(uav_target, c.sensing_radius)
         track = rewards.tracking_reward(uav_target, c.sensing_radius, c.w_track, c.tracking_reward == "shared")
         exploration = rewards.local_exploration(self.search_status, self.t)
-        if paid is not None:  # priced in _update_maps (refresh, coverage)
+        if paid is not None:  # priced in _update_maps_and_price (refresh, coverage)
             explore = paid
         else:
             explore = rewards.exploration_reward(exploration, self.local_exploration, c.w_explore)
@@ -453,11 +408,8 @@ class World:
         self.t = source.t
         self.target_rngs = [_copy.deepcopy(source.target_rngs[i]) for i in index]
         self.sensor_rngs = [_copy.deepcopy(source.sensor_rngs[i]) for i in index]
-        self._uav_uav = batched_distance(self.uav_positions, self.uav_positions)
-        adjacency = source.adjacency[index]
-        adjacency.setflags(write=False)
-        self._hood = belief.Neighbourhood(adjacency, check=False)
-        self.adjacency = self._hood.adjacency
+        self._hood = None
+        self._relink(source.adjacency[index])
 
     def copy(self, b: int = 0) -> WorldCopy:
         """Copy ``b`` read as one episode (no data is copied)."""
@@ -483,67 +435,6 @@ class World:
         return metrics.episode_metrics(self.target_observed_steps[b], self.coverage[b], self.t)
 
 
-#: The per-copy arrays a ``WorldCopy`` reads (copy ``b`` of each).
-COPY_ARRAYS = ("uav_positions", "target_positions", "target_cells", "waypoints", "log_odds", "search_status",
-               "coverage", "target_observed_steps", "local_exploration", "adjacency", "uav_locations", "rewards",
-               "masks")
 #: The per-copy arrays of a world's state but ``adjacency`` (read-only, a neighbourhood's) and
 #: ``reward_parts`` (a tuple): what ``load_copies`` takes.
 _STATE_ARRAYS = tuple(name for name in COPY_ARRAYS if name != "adjacency")
-
-
-class WorldCopy:
-    """Copy ``b`` of a ``World`` read as one episode (a view: it follows the world as it steps).
-
-    Every array of ``COPY_ARRAYS`` without the copy axis (``uav_positions`` ``(n, 2)``, maps
-    ``(n, W, H)``, ...), ``t``, ``config``, ``reward_parts``, and the world's views
-    for this copy: ``observations()``, ``global_state()``, ``agent_states()``, ``probability()``,
-    ``knowledge()`` and ``metrics()``. What the env, the renderer and per-step hooks read.
-    """
-
-    __slots__ = ("parent", "index", "config")  # a view: the arrays are read from the world, never set here
-
-    def __init__(self, world: World, b: int):
-        self.parent, self.index, self.config = world, int(b), world.config  # parent: the whole World
-
-    def __getattr__(self, name: str):
-        if name in COPY_ARRAYS:
-            return getattr(self.parent, name)[self.index]
-        raise AttributeError(f"{type(self).__name__} has no attribute {name!r}")
-
-    @property
-    def t(self) -> int:
-        return self.parent.t
-
-    @property
-    def timings(self) -> dict[str, float] | None:
-        return self.parent.timings
-
-    @timings.setter
-    def timings(self, value: dict[str, float] | None) -> None:
-        self.parent.timings = value
-
-    @property
-    def reward_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return tuple(part[self.index] for part in self.parent.reward_parts)
-
-    def observations(self) -> np.ndarray:
-        return self.parent.observations()[self.index]
-
-    def global_state(self) -> np.ndarray:
-        return self.parent.global_state()[self.index]
-
-    def agent_states(self) -> np.ndarray:
-        return self.parent.agent_states()[self.index]
-
-    def probability(self) -> np.ndarray:
-        return belief.probability_from_log_odds(self.log_odds)
-
-    def filtered_probability(self) -> np.ndarray | None:
-        return self.parent.filtered_probability(self.index)
-
-    def knowledge(self, observations: np.ndarray | None = None) -> TeamKnowledge:
-        return self.parent.knowledge(self.index, observations)
-
-    def metrics(self) -> dict:
-        return self.parent.metrics(self.index)
