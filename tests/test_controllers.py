@@ -7,7 +7,7 @@ import pytest
 
 import uav_marl
 from baselines import make_controller
-from uav_marl.bench.commands import EpisodeTask, run_episode
+from uav_marl.bench.harness import EpisodeTask, run_episode
 from uav_marl.methods import registry
 from uav_marl.sim.world import TeamKnowledge
 

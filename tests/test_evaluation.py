@@ -4,8 +4,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from uav_marl.bench import commands as ev
-from uav_marl.bench.commands import EpisodeTask, run_tasks
+from uav_marl.bench.commands import load_params_file
+from uav_marl.bench.harness import KEY_FIELDS, ROW_FIELDS, EpisodeTask, HarnessError, default_models, make_predictor
+from uav_marl.bench.runner import run_tasks
+from uav_marl.bench.stats import bootstrap_ci, iqm, stratified_interval, summarize
+from uav_marl.bench.store import RowWriter, read_rows, rows_of
+from uav_marl.sim.rollout import controller_seed
 
 
 def tasks(methods=("random", "aco"), uavs=(2, 3), episodes=2, max_steps=20):
@@ -19,7 +23,7 @@ def test_rows_have_every_field(tmp_path):
     out = tmp_path / "ep.csv"
     assert run_tasks(tasks(), out, jobs=1) == 8
     df = pd.read_csv(out)
-    assert list(df.columns) == list(ev.ROW_FIELDS)
+    assert list(df.columns) == list(ROW_FIELDS)
     assert len(df) == 8 and (df["steps"] == 20).all()
     assert set(df["method"]) == {"random", "aco"}
     row = df.iloc[0]
@@ -34,7 +38,7 @@ def test_rerun_skips_and_resumes_after_partial_line(tmp_path):  # noqa: D103
         f.write("random,default,20x20,20,20,3")
     assert run_tasks(tasks(), out, jobs=1) == 3
     df = pd.read_csv(out)
-    assert len(df) == 8 and not df.duplicated(list(ev.KEY_FIELDS)).any()
+    assert len(df) == 8 and not df.duplicated(list(KEY_FIELDS)).any()
     assert run_tasks(tasks(), out, jobs=1) == 0
 
 
@@ -54,10 +58,10 @@ def test_same_seed_same_targets_for_every_method(tmp_path):
 
     paths = []
     for method in ("random", "lawnmower"):
-        predictor = ev.make_predictor(method)
+        predictor = make_predictor(method)
         env = uav_marl.parallel_env("20x20", n_uavs=3)
         env.reset(seed=42)
-        predictor.reset(env.config, seed=ev.controller_seed(method, 42))
+        predictor.reset(env.config, seed=controller_seed(method, 42))
         steps = []
         while env.agents:
             actions, _ = predictor.predict(env.knowledge())
@@ -69,7 +73,7 @@ def test_same_seed_same_targets_for_every_method(tmp_path):
     from uav_marl.sim.rollout import run_episodes
 
     seen = []
-    run_episodes(ev.make_predictor("random"), uav_marl.get_scenario("20x20", 3), [42], "random",
+    run_episodes(make_predictor("random"), uav_marl.get_scenario("20x20", 3), [42], "random",
                  on_step=lambda k, e: seen.append(e.target_cells.copy()))
     np.testing.assert_array_equal(np.array(seen[1:]), paths[0])
 
@@ -77,8 +81,8 @@ def test_same_seed_same_targets_for_every_method(tmp_path):
 def test_summary_is_computed_from_rows(tmp_path):
     out = tmp_path / "ep.csv"
     run_tasks(tasks(episodes=3), out, jobs=1)
-    df = ev.read_rows(out)
-    summary = ev.summarize(df)
+    df = read_rows(out)
+    summary = summarize(df)
     assert len(summary) == 4 and (summary.runs == 1).all()
     for _, s in summary.iterrows():
         g = df[(df.method == s.method) & (df.n_uavs == s.n_uavs)]
@@ -89,11 +93,11 @@ def test_summary_is_computed_from_rows(tmp_path):
 
 
 def test_iqm_and_bootstrap():
-    assert ev.iqm(np.array([0, 1, 2, 3, 4, 5, 6, 100])) == pytest.approx(np.mean([2, 3, 4, 5]))
-    lo, hi = ev.bootstrap_ci(np.full(5, 0.3))
+    assert iqm(np.array([0, 1, 2, 3, 4, 5, 6, 100])) == pytest.approx(np.mean([2, 3, 4, 5]))
+    lo, hi = bootstrap_ci(np.full(5, 0.3))
     assert lo == hi == pytest.approx(0.3)
     rng = np.random.default_rng(0)
-    lo, hi = ev.bootstrap_ci(rng.normal(1.0, 1.0, 400))
+    lo, hi = bootstrap_ci(rng.normal(1.0, 1.0, 400))
     assert lo < 1.0 < hi and hi - lo < 0.3
 
 
@@ -101,42 +105,42 @@ def test_stratified_interval_carries_the_variance_between_runs():
     rng = np.random.default_rng(1)
     # Five runs whose means differ a lot, each with many tightly spread episodes.
     runs = [rng.normal(mu, 0.01, 50) for mu in (0.2, 0.4, 0.5, 0.6, 0.8)]
-    lo, hi = ev.stratified_interval(runs)
-    naive_lo, naive_hi = ev.bootstrap_ci(np.concatenate(runs))
+    lo, hi = stratified_interval(runs)
+    naive_lo, naive_hi = bootstrap_ci(np.concatenate(runs))
     assert lo < 0.5 < hi
     assert (hi - lo) > 3 * (naive_hi - naive_lo)  # pooling the episodes would hide the seeds' spread
 
 
 def test_unknown_method_and_missing_model():
-    with pytest.raises(ev.HarnessError, match="unknown method 'nope'"):
-        ev.make_predictor("nope")
-    with pytest.raises(ev.HarnessError, match="no model file"):
-        ev.make_predictor("ippo", model="/nonexistent/model.zip")
-    with pytest.raises(ev.HarnessError, match="--model is for learned methods"):
-        ev.make_predictor("aco", model="x.json")
+    with pytest.raises(HarnessError, match="unknown method 'nope'"):
+        make_predictor("nope")
+    with pytest.raises(HarnessError, match="no model file"):
+        make_predictor("ippo", model="/nonexistent/model.zip")
+    with pytest.raises(HarnessError, match="--model is for learned methods"):
+        make_predictor("aco", model="x.json")
 
 
 def test_params_file(tmp_path):
     f = tmp_path / "p.json"
     f.write_text('{"aco": {"q0": 0.5}, "random": {}}')
-    assert ev.load_params_file(f, ["aco"]) == {"aco": {"q0": 0.5}}
+    assert load_params_file(f, ["aco"]) == {"aco": {"q0": 0.5}}
     f.write_text('{"method": "aco", "params": {"q0": 0.7}}')
-    assert ev.load_params_file(f, ["aco"]) == {"aco": {"q0": 0.7}}
+    assert load_params_file(f, ["aco"]) == {"aco": {"q0": 0.7}}
     f.write_text('{"greedy": {"w_track": 1.0}}')
-    with pytest.raises(ev.HarnessError, match="none of"):  # only another method's keys
-        ev.load_params_file(f, ["aco"])
+    with pytest.raises(HarnessError, match="none of"):  # only another method's keys
+        load_params_file(f, ["aco"])
     f.write_text('{"aco": {"rho": "abc"}}')
-    with pytest.raises(ev.HarnessError, match="aco"):
-        ev.load_params_file(f, ["aco"])
+    with pytest.raises(HarnessError, match="aco"):
+        load_params_file(f, ["aco"])
     f.write_text('{"aco": {"qq": 0.5}}')
-    with pytest.raises(ev.HarnessError, match="qq"):
-        ev.load_params_file(f, ["aco"])
+    with pytest.raises(HarnessError, match="qq"):
+        load_params_file(f, ["aco"])
     f.write_text('{"acoo": {}}')
-    with pytest.raises(ev.HarnessError, match="acoo"):
-        ev.load_params_file(f, ["aco"])
+    with pytest.raises(HarnessError, match="acoo"):
+        load_params_file(f, ["aco"])
     f.write_text("{nope")
-    with pytest.raises(ev.HarnessError, match="cannot read"):
-        ev.load_params_file(f, ["aco"])
+    with pytest.raises(HarnessError, match="cannot read"):
+        load_params_file(f, ["aco"])
 
 
 def test_garbage_line_damaged_row_and_merged_lines_are_rerun_not_counted(tmp_path, capsys):
@@ -150,34 +154,34 @@ def test_garbage_line_damaged_row_and_merged_lines_are_rerun_not_counted(tmp_pat
     capsys.readouterr()
     assert run_tasks(tasks(), out, jobs=1) == 3  # the cut row and the two merged ones run again
     assert "damaged row(s) ignored (line 4, 6, 9)" in capsys.readouterr().err
-    df = ev.read_rows(out, warn=False)
-    assert len(df) == 8 and not df[list(ev.KEY_FIELDS)].duplicated().any()
+    df = read_rows(out, warn=False)
+    assert len(df) == 8 and not df[list(KEY_FIELDS)].duplicated().any()
     assert df.observation_rate.notna().all()
     assert run_tasks(tasks(), out, jobs=1) == 0  # and nothing more on the next rerun
-    summary = ev.summarize(df)
+    summary = summarize(df)
     assert (summary.episodes == 2).all()
 
 
 def test_a_file_of_another_shape_is_refused(tmp_path):
     out = tmp_path / "ep.csv"
     out.write_text("method,params,scen\n")  # a header cut short
-    with pytest.raises(ev.HarnessError, match="not an episodes file"):
+    with pytest.raises(HarnessError, match="not an episodes file"):
         run_tasks(tasks(), out, jobs=1)
     assert out.read_text() == "method,params,scen\n"  # left as it was
     out.write_text("method,params,ru")  # an interrupted first write (a prefix of the header): repaired, then run
     assert run_tasks(tasks(), out, jobs=1) == 8
     out.write_bytes(b"\x89PNG garbage without a newline")  # not ours: refused, not emptied
-    with pytest.raises(ev.HarnessError, match="not an episodes file"):
+    with pytest.raises(HarnessError, match="not an episodes file"):
         run_tasks(tasks(), out, jobs=1)
     assert out.read_bytes() == b"\x89PNG garbage without a newline"
-    with pytest.raises(ev.HarnessError, match="is a directory"):
+    with pytest.raises(HarnessError, match="is a directory"):
         run_tasks(tasks(), tmp_path, jobs=1)
 
 
 def test_a_second_writer_on_the_same_file_is_refused(tmp_path):
     out = tmp_path / "ep.csv"
-    with ev.RowWriter(out):
-        with pytest.raises(ev.HarnessError, match="being written by another run"):
+    with RowWriter(out):
+        with pytest.raises(HarnessError, match="being written by another run"):
             run_tasks(tasks(), out, jobs=1)
     assert run_tasks(tasks(), out, jobs=1) == 8
 
@@ -220,14 +224,14 @@ def test_zero_valued_keys_are_rows_like_any_other(tmp_path):
     out = tmp_path / "ep.csv"
     assert run_tasks(nocom, out, jobs=1) == 2
     assert run_tasks(nocom, out, jobs=1) == 0
-    assert (ev.read_rows(out).comm_radius == 0).all()
+    assert (read_rows(out).comm_radius == 0).all()
 
 
 def test_a_file_of_random_bytes_is_refused_untouched_and_named(tmp_path):
     out = tmp_path / "ep.csv"
     data = np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes()
     out.write_bytes(data)
-    with pytest.raises(ev.HarnessError, match=f"{out} is not an episodes file"):
+    with pytest.raises(HarnessError, match=f"{out} is not an episodes file"):
         run_tasks(tasks(), out, jobs=1)
     assert out.read_bytes() == data  # not cut before it is refused
     assert not (tmp_path / ".ep.csv.lock").exists()
@@ -242,19 +246,19 @@ def test_an_invalid_utf8_byte_is_one_damaged_row_reported_by_line(tmp_path, caps
     capsys.readouterr()
     assert run_tasks(tasks(), out, jobs=1) == 1  # that episode runs again, nothing else
     assert "damaged row(s) ignored (line 3)" in capsys.readouterr().err
-    assert len(ev.read_rows(out, warn=False)) == 8
+    assert len(read_rows(out, warn=False)) == 8
 
 
 def test_no_lock_file_or_header_only_file_is_left_behind(tmp_path):
     out = tmp_path / "ep.csv"
     with pytest.raises(ValueError):  # a failing run before its first row
-        with ev.RowWriter(out):
+        with RowWriter(out):
             raise ValueError("boom")
     assert sorted(p.name for p in tmp_path.iterdir()) == []
     run_tasks(tasks(), out, jobs=1)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ep.csv"]
     run_tasks(tasks(), out, jobs=1)  # a rerun with nothing to do keeps the rows
-    assert len(ev.read_rows(out)) == 8 and sorted(p.name for p in tmp_path.iterdir()) == ["ep.csv"]
+    assert len(read_rows(out)) == 8 and sorted(p.name for p in tmp_path.iterdir()) == ["ep.csv"]
 
 
 def test_seeds_beyond_2_to_the_53_are_integers_end_to_end(tmp_path):
@@ -262,10 +266,10 @@ def test_seeds_beyond_2_to_the_53_are_integers_end_to_end(tmp_path):
     big = 2**63 - 2
     work = [EpisodeTask("random", "20x20", 2, big + k, overrides={"max_steps": 5}) for k in range(2)]
     assert run_tasks(work, out, jobs=1) == 2
-    df = ev.read_rows(out)
+    df = read_rows(out)
     assert sorted(df.seed.tolist()) == [big, big + 1]
     assert run_tasks(work, out, jobs=1) == 0  # found again: nothing appended
-    assert len(ev.summarize(ev.rows_of(work, df))) == 1
+    assert len(summarize(rows_of(work, df))) == 1
 
 
 def test_workers_are_capped_at_the_work_and_the_cores(monkeypatch):
@@ -333,7 +337,7 @@ def test_fields_added_later_leave_a_models_params_tag_as_it_was(tmp_path):
     assert {k: defaults[k] for k in {**IMITATION_DEFAULTS, **LATER_DEFAULTS}} == {**IMITATION_DEFAULTS,
                                                                                  **LATER_DEFAULTS}
     for method in ("mappo-tuned", "mappo-kick"):
-        shipped = ev.default_models(method)[0]
+        shipped = default_models(method)[0]
         info = json.loads(shipped.read_text())
         now = dict(info, params={**defaults, **info["params"]})  # the same run with today's fields
         path = tmp_path / f"{method}.json"

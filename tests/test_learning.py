@@ -310,7 +310,7 @@ def test_nan_loss_stops_training_with_floating_point_error(tmp_path, monkeypatch
 
 
 def test_model_files_are_checked_against_the_method(tmp_path):
-    from uav_marl.bench.commands import HarnessError, make_predictor
+    from uav_marl.bench.harness import HarnessError, make_predictor
 
     spec = RunSpec("ippo", "train", seed=0, timesteps=16, out=str(tmp_path), params=dict(TINY), eval_every=16,
                    eval_episodes=1, final_eval_episodes=1, checkpoint_every=16, overrides=dict(max_steps=10))
@@ -360,7 +360,7 @@ def test_cartpole_model_is_refused(tmp_path):
     import gymnasium as gym
     from stable_baselines3 import PPO
 
-    from uav_marl.bench.commands import HarnessError, make_predictor
+    from uav_marl.bench.harness import HarnessError, make_predictor
 
     PPO("MlpPolicy", gym.make("CartPole-v1"), n_steps=16, batch_size=16).save(tmp_path / "cartpole.zip")
     with pytest.raises(HarnessError, match="not a uav-marl model"):

@@ -91,7 +91,7 @@ def variant():
 
 
 def test_a_variant_is_one_registration_over_its_base(variant):
-    from uav_marl.bench.commands import EpisodeTask
+    from uav_marl.bench.harness import EpisodeTask
     from uav_marl.learn.train import RunSpec
 
     base = registry.get("mappo")

@@ -6,7 +6,10 @@ import pytest
 import torch
 
 from uav_marl import ScenarioConfig
-from uav_marl.bench.commands import EpisodeTask, make_predictor, read_rows, run_tasks, summarize
+from uav_marl.bench.harness import EpisodeTask, make_predictor
+from uav_marl.bench.runner import run_tasks
+from uav_marl.bench.stats import summarize
+from uav_marl.bench.store import read_rows
 from uav_marl.common.paths import shipped_models
 from uav_marl.envs.search_track import UavSearchTrackEnv
 from uav_marl.learn.train import TrainParams, build_model, make_training_env, policy_predictor
@@ -136,7 +139,7 @@ def test_action_mode_is_recorded_and_never_mixed(tmp_path):
 @pytest.mark.parametrize("method", [m for m in registry.names("learned")
                                     if registry.get(m).variant_of is None or shipped_models(m)])
 def test_a_shipped_model_of_each_algorithm_runs_through_the_harness(method):
-    from uav_marl.bench.commands import default_models, run_chunk
+    from uav_marl.bench.harness import default_models, run_chunk
 
     models = default_models(method)
     seeds = 3 if registry.get(method).variant_of else 5

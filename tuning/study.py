@@ -33,17 +33,11 @@ from optuna.trial import TrialState
 
 from tuning.samplers import params_of
 from tuning.storage import DEFAULT_DIR, looks_like_url, open_storage, redact, resolve_storage_url
-from uav_marl.bench.commands import (
-    DEFAULT_ACTION_MODE,
-    SEED_BASE,
-    EpisodeTask,
-    check_episode_flags,
-    chunks,
-    parallel_map,
-    run_chunk,
-    save_figure,
-    write_atomic,
-)
+from uav_marl.bench.commands import check_episode_flags
+from uav_marl.bench.harness import DEFAULT_ACTION_MODE, SEED_BASE, EpisodeTask, chunks, run_chunk
+from uav_marl.bench.plots import save_figure
+from uav_marl.bench.runner import parallel_map
+from uav_marl.bench.store import write_atomic
 from uav_marl.common import seeds
 from uav_marl.common.errors import UsageError
 from uav_marl.learn.train import RunSpec, TrainingStopped, train
@@ -341,8 +335,10 @@ def heldout_comparison(method: str, params: dict[str, Any], scenario: str, uavs:
     and ``heldout_summary.csv`` (means and the paired difference with a 95% bootstrap interval)."""
     import pandas as pd
 
-    from uav_marl.bench.commands import params_tag, read_rows, run_tasks
+    from uav_marl.bench.harness import params_tag
+    from uav_marl.bench.runner import run_tasks
     from uav_marl.bench.stats import paired_difference
+    from uav_marl.bench.store import read_rows
 
     tasks = [EpisodeTask(method, scenario, n, HELDOUT_SEED_BASE + k, p)
              for p in (None, params) for n in uavs for k in range(episodes)]

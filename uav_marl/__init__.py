@@ -32,7 +32,7 @@ MOVED = {
     "vec_env": "envs.vec_env",
     "policies": "policy.networks", "predictors": "policy.predictors",
     "harness": "bench.harness", "runner": "bench.runner", "store": "bench.store", "stats": "bench.stats",
-    "plots": "bench.plots", "evaluation": "bench.commands",
+    "plots": "bench.plots", "evaluation": "bench",
     "runs": "learn.runs", "callbacks": "learn.callbacks", "imitation": "learn.imitation", "improve": "learn.improve",
     "learning": "learn.train",
     "convergence": "experiments.convergence", "ablation": "experiments.ablation", "figures": "experiments.figures",

@@ -59,7 +59,7 @@ def _add_render(sub) -> None:
 def _render(args) -> None:
     from tqdm import tqdm
 
-    from uav_marl.bench.commands import EpisodeTask, cached_predictor, default_models
+    from uav_marl.bench.harness import EpisodeTask, cached_predictor, default_models
     from uav_marl.sim.render import gif_frame, save_gif
     from uav_marl.sim.rollout import run_episodes
 

@@ -1,7 +1,6 @@
-"""One evaluation harness for every controller, heuristic or learned: the ``evaluate`` and
-``benchmark`` commands, parameter files, and the harness's public names re-exported from its parts
+"""The ``evaluate`` and ``benchmark`` commands and parameter files, over the harness's parts
 (``harness``: predictors and tasks; ``store``: the episodes CSV; ``runner``: processes and Dask;
-``stats``: aggregates; ``plots``: Fig. 7).
+``stats``: aggregates; ``plots``: Fig. 7), one evaluation for every controller, heuristic or learned.
 
 Episodes are identified by their seed: every method meets the same initial positions and target
 paths on the same seed (target motion has its own generator, see ``uav_marl.sim.world``). One CSV row
@@ -20,108 +19,40 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from uav_marl.bench.harness import (
-    CHUNK,
     DEFAULT_ACTION_MODE,
-    GROUP_FIELDS,
-    KEY_FIELDS,
-    METRICS,
     PAPER_EPISODES,
     PAPER_SCALES,
     PAPER_UAVS,
-    ROW_FIELDS,
     SEED_BASE,
     EpisodeTask,
     HarnessError,
     available_methods,
     cached_predictor,
-    chunks,
     default_models,
     make_predictor,
-    model_identity,
-    params_tag,
-    run_chunk,
     run_episode,
     set_device,
 )
 from uav_marl.bench.plots import (
     method_label,
     plot_fig7,
-    save_figure,
 )
 from uav_marl.bench.runner import (
-    connect_scheduler,
-    parallel_map,
     run_tasks,
-    scheduler_address,
-    usable_cores,
 )
 from uav_marl.bench.stats import (
-    bootstrap_ci,
-    iqm,
-    stratified_interval,
     summarize,
-    write_summary,
 )
 from uav_marl.bench.store import (
     MAX_EPISODES,
     MAX_SEED,
-    RowWriter,
-    existing_keys,
     read_rows,
-    row_key,
     rows_of,
     write_atomic,
 )
 from uav_marl.methods import registry
 from uav_marl.sim.config import SCENARIOS
 from uav_marl.sim.rollout import ACTION_MODES, controller_seed
-
-#: The harness's parts, re-exported here: ``uav_marl.bench.commands`` stays the one place to import from.
-__all__ = [
-    "CHUNK",
-    "DEFAULT_ACTION_MODE",
-    "EpisodeTask",
-    "GROUP_FIELDS",
-    "HarnessError",
-    "KEY_FIELDS",
-    "MAX_EPISODES",
-    "MAX_SEED",
-    "METRICS",
-    "PAPER_EPISODES",
-    "PAPER_SCALES",
-    "PAPER_UAVS",
-    "ROW_FIELDS",
-    "RowWriter",
-    "SEED_BASE",
-    "available_methods",
-    "bootstrap_ci",
-    "cached_predictor",
-    "chunks",
-    "connect_scheduler",
-    "default_models",
-    "existing_keys",
-    "iqm",
-    "make_predictor",
-    "method_label",
-    "model_identity",
-    "parallel_map",
-    "params_tag",
-    "plot_fig7",
-    "read_rows",
-    "row_key",
-    "rows_of",
-    "run_chunk",
-    "run_episode",
-    "run_tasks",
-    "save_figure",
-    "scheduler_address",
-    "set_device",
-    "stratified_interval",
-    "summarize",
-    "usable_cores",
-    "write_atomic",
-    "write_summary",
-]
 
 
 # ---------------------------------------------------------------------------------- commands

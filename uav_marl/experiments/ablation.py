@@ -9,13 +9,11 @@ from typing import Any
 
 import numpy as np
 
-from uav_marl.bench.commands import (
-    load_params_file,
-    parallel_map,
-    save_figure,
-    stratified_interval,
-    write_atomic,
-)
+from uav_marl.bench.commands import load_params_file
+from uav_marl.bench.plots import save_figure
+from uav_marl.bench.runner import parallel_map
+from uav_marl.bench.stats import stratified_interval
+from uav_marl.bench.store import write_atomic
 from uav_marl.experiments.convergence import report_run, run_training
 from uav_marl.learn.train import RunSpec
 
@@ -77,7 +75,10 @@ def ablation_command(args) -> None:
     import pandas as pd
     from tqdm import tqdm
 
-    from uav_marl.bench.commands import EpisodeTask, read_rows, run_tasks, summarize
+    from uav_marl.bench.harness import EpisodeTask
+    from uav_marl.bench.runner import run_tasks
+    from uav_marl.bench.stats import summarize
+    from uav_marl.bench.store import read_rows
     from uav_marl.learn.train import FINAL_SEED_BASE
 
     out = Path(args.out)

@@ -231,9 +231,11 @@ def ceiling_section(root: Path) -> list[str]:
 
 
 def ceiling_command(args) -> None:
-    from uav_marl.bench.commands import check_episode_flags, method_tasks, plot_fig7, read_rows, rows_of, run_tasks
+    from uav_marl.bench.commands import check_episode_flags, method_tasks
+    from uav_marl.bench.plots import plot_fig7
+    from uav_marl.bench.runner import run_tasks
     from uav_marl.bench.stats import summarize
-    from uav_marl.bench.store import write_atomic
+    from uav_marl.bench.store import read_rows, rows_of, write_atomic
     from uav_marl.sim.config import SCENARIOS
 
     for flag, episodes in (("--train-episodes", args.train_episodes), ("--fig7-episodes", args.fig7_episodes)):

@@ -7,9 +7,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from uav_marl.bench.commands import (
-    add_scheduler_flag,
-)
+from uav_marl.bench.commands import add_scheduler_flag
 from uav_marl.experiments.ablation import ABLATION_VARIANTS, ablation_command  # noqa: F401
 from uav_marl.experiments.convergence import FIG4_TITLE, convergence_command, plot_fig4  # noqa: F401
 from uav_marl.experiments.figures import FIG6_RADII, fig5_command, fig6_command  # noqa: F401
@@ -25,7 +23,8 @@ def _paper(args) -> None:
     import argparse
     import shutil
 
-    from uav_marl.bench.commands import DEFAULT_ACTION_MODE, SEED_BASE, benchmark_command
+    from uav_marl.bench.commands import benchmark_command
+    from uav_marl.bench.harness import DEFAULT_ACTION_MODE, SEED_BASE
     from uav_marl.common.paths import results_dir
     from uav_marl.experiments.report import write_report
 
@@ -114,7 +113,7 @@ def add_commands(sub) -> None:
     add_scheduler_flag(c)
     c.set_defaults(func=convergence_command)
 
-    from uav_marl.bench.commands import DEFAULT_ACTION_MODE, SEED_BASE
+    from uav_marl.bench.harness import DEFAULT_ACTION_MODE, SEED_BASE
 
     f5 = esub.add_parser("fig5", help="Fig. 5: the team's maps at t = 30 and t = 180 of one episode",
                          description="Fig. 5: one episode of a method on the training scenario; the team's "

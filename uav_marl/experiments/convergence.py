@@ -16,13 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from uav_marl.bench.commands import (
-    load_params_file,
-    parallel_map,
-    save_figure,
-    stratified_interval,
-    write_atomic,
-)
+from uav_marl.bench.commands import load_params_file
+from uav_marl.bench.plots import save_figure
+from uav_marl.bench.runner import parallel_map
+from uav_marl.bench.stats import stratified_interval
+from uav_marl.bench.store import write_atomic
 from uav_marl.learn.train import RunSpec, check_train_params, ship_run, train
 from uav_marl.methods import registry
 from uav_marl.sim.rollout import ACTION_MODES

@@ -6,10 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from uav_marl.bench.commands import (
-    save_figure,
-    write_atomic,
-)
+from uav_marl.bench.plots import save_figure
+from uav_marl.bench.store import write_atomic
 from uav_marl.methods import registry
 
 # ---------------------------------------------------------------------------------- Fig. 5
@@ -20,7 +18,7 @@ def fig5_snapshots(method: str, seed: int, model: str | None = None, action_mode
                    steps: tuple[int, ...] = FIG5_STEPS) -> tuple[dict, dict]:
     """One episode of ``method`` on the training scenario: the team's maps and the true positions at
     each step of ``steps`` (through the harness's rollout), and the episode's result row."""
-    from uav_marl.bench.commands import EpisodeTask, cached_predictor, default_models
+    from uav_marl.bench.harness import EpisodeTask, cached_predictor, default_models
     from uav_marl.sim.config import get_scenario
     from uav_marl.sim.render import team_maps
     from uav_marl.sim.rollout import run_episodes
@@ -107,7 +105,7 @@ def plot_fig6(summary, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from uav_marl.bench.commands import method_label
+    from uav_marl.bench.plots import method_label
 
     panels = (("mean_uav_return", "episode reward per UAV"), ("observation_rate", "average observation rate"),
               ("exploration_rate", "average exploration rate"))
@@ -141,7 +139,11 @@ def plot_fig6(summary, path: Path) -> Path:
 
 
 def fig6_command(args) -> None:
-    from uav_marl.bench.commands import available_methods, check_episode_flags, read_rows, rows_of, run_tasks, summarize
+    from uav_marl.bench.commands import check_episode_flags
+    from uav_marl.bench.harness import available_methods
+    from uav_marl.bench.runner import run_tasks
+    from uav_marl.bench.stats import summarize
+    from uav_marl.bench.store import read_rows, rows_of
 
     check_episode_flags(args.episodes, args.seed, args.jobs)
 

@@ -117,7 +117,7 @@ def fig6_tables(root: Path) -> list[str]:
 def fig4_section(root: Path) -> list[str]:
     import pandas as pd
 
-    from uav_marl.bench.commands import stratified_interval
+    from uav_marl.bench.stats import stratified_interval
 
     summary, curves = root / "convergence" / "summary.csv", root / "convergence" / "curves.csv"
     if not summary.exists() or not curves.exists():
@@ -355,7 +355,7 @@ def ceiling_part(root: Path) -> list[str]:
 
 
 def write_report(root: Path | None = None) -> Path:
-    from uav_marl.bench.commands import write_atomic
+    from uav_marl.bench.store import write_atomic
 
     root = Path(root or results_dir())
     lines = ["# Results: the paper's figures and tables beside ours", "",
