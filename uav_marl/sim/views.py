@@ -60,10 +60,39 @@ class TeamKnowledge:
         raise ValueError(f"belief must be 'paper' or 'filter', got {which!r}")
 
 
+@dataclass(frozen=True)
+class StateArray:
+    """One per-copy array of a world's state: its name, its axes after the copy axis (``uav``,
+    ``target``, ``x``, ``y`` sized by the scenario, else a number) and, for an array that ``reset``
+    starts at zero, its dtype (``None``: ``reset`` derives it from the episode's start)."""
+
+    name: str
+    axes: tuple[str | int, ...]
+    zeros: str | None = None
+    what: str = ""
+
+
+#: A world's per-copy state, declared once: ``World.reset`` allocates the zero-started ones and
+#: derives the others, ``World.load_copies`` indexes them (all but ``adjacency``, a neighbourhood's,
+#: rebuilt), a ``WorldCopy`` reads them. (Beside them: the clock ``t``, the generators, the last
+#: step's ``reward_parts`` and, with a filter, ``filter_log_odds``.)
+STATE_ARRAYS = (
+    StateArray("uav_positions", ("uav", 2), what="each UAV's cell"),
+    StateArray("target_positions", ("target", 2), what="continuous target positions in [0, L)"),
+    StateArray("target_cells", ("target", 2), what="the cells targets occupy"),
+    StateArray("waypoints", ("target", 2), what="random-waypoint motion's goals"),
+    StateArray("log_odds", ("uav", "x", "y"), "float64", "each UAV's fused log-odds Q (14)-(16)"),
+    StateArray("search_status", ("uav", "x", "y"), "int32", "each UAV's search status E (19)-(20)"),
+    StateArray("coverage", ("x", "y"), "int64", "F(x, y): the last step a cell was covered"),
+    StateArray("target_observed_steps", ("target",), "int64", "steps each target was observed (7)"),
+    StateArray("local_exploration", ("uav",), "float64", "beta_i,t of (37)"),
+    StateArray("adjacency", ("uav", "uav"), what="the links N_i,t (read-only)"),
+    StateArray("uav_locations", ("uav", "x", "y"), what="each UAV's UAV-location map L (21)-(22)"),
+    StateArray("rewards", ("uav",), "float64", "the last step's rewards (38)"),
+    StateArray("masks", ("uav", 9), what="each UAV's action mask"),
+)
 #: The per-copy arrays a ``WorldCopy`` reads (copy ``b`` of each).
-COPY_ARRAYS = ("uav_positions", "target_positions", "target_cells", "waypoints", "log_odds", "search_status",
-               "coverage", "target_observed_steps", "local_exploration", "adjacency", "uav_locations", "rewards",
-               "masks")
+COPY_ARRAYS = tuple(a.name for a in STATE_ARRAYS)
 class WorldCopy:
     """Copy ``b`` of a ``World`` read as one episode (a view: it follows the world as it steps).
 

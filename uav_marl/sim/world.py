@@ -37,7 +37,7 @@ from uav_marl.sim.grid import (
     observation_channels,
     state_channels,
 )
-from uav_marl.sim.views import COPY_ARRAYS, TeamKnowledge, WorldCopy  # noqa: F401  (TeamKnowledge: plugins import it here)
+from uav_marl.sim.views import COPY_ARRAYS, STATE_ARRAYS, TeamKnowledge, WorldCopy  # noqa: F401  (TeamKnowledge: plugins import it here)
 
 
 def first_episode_entropy(seed_rng: np.random.Generator) -> int:
@@ -136,15 +136,13 @@ class World:
         self.uav_positions, self.target_positions, self.waypoints = (np.stack([copy[i] for copy in copies])
                                                                      for i in (2, 3, 4))
         self.t = 0
-        self.log_odds = np.zeros((b, n, *self.shape), dtype=np.float64)
-        self.search_status = np.zeros((b, n, *self.shape), dtype=np.int32)
-        self.coverage = np.zeros((b, *self.shape), dtype=np.int64)  # F(x, y): last step covered
-        self.target_observed_steps = np.zeros((b, c.n_targets), dtype=np.int64)
-        self.local_exploration = np.zeros((b, n), dtype=np.float64)  # beta_i,t of eq. (37)
+        sizes = {"uav": n, "target": c.n_targets, "x": self.shape[0], "y": self.shape[1]}
+        for array in STATE_ARRAYS:
+            if array.zeros is not None:
+                setattr(self, array.name, np.zeros((b, *(sizes.get(a, a) for a in array.axes)), dtype=array.zeros))
         self._hood = None
         self._relink()
         self.uav_locations = belief.fuse_uav_locations(self.uav_positions, self._hood, self.shape)
-        self.rewards = np.zeros((b, n), dtype=np.float64)
         self.reward_parts = (np.zeros((b, n)), np.zeros((b, n)), np.zeros((b, n)))  # r1, r2, r3 of the last step
         self.masks = self.tables.mask_table[self.uav_positions[..., 0], self.uav_positions[..., 1]]
         self.target_cells = np.floor(self.target_positions).astype(np.int64)  # the cells targets occupy
@@ -400,8 +398,9 @@ class World:
         if source.config != self.config:
             raise ValueError("load_copies: the source world has another scenario")
         index = np.asarray(copies, dtype=np.int64)
-        for name in _STATE_ARRAYS:
-            setattr(self, name, getattr(source, name)[index])  # fancy indexing copies
+        for array in STATE_ARRAYS:
+            if array.name != "adjacency":  # a neighbourhood's, rebuilt below
+                setattr(self, array.name, getattr(source, array.name)[index])  # fancy indexing copies
         if self.config.belief_filter != "none":
             self.filter_log_odds = source.filter_log_odds[index]
         self.reward_parts = tuple(p[index] for p in source.reward_parts)
@@ -433,8 +432,3 @@ class World:
         """Copy ``b``'s observation rate, exploration rate, per-target rates and their std, over
         the steps taken (``uav_marl.sim.metrics``: (7)-(9) with ``t`` in place of ``T``)."""
         return metrics.episode_metrics(self.target_observed_steps[b], self.coverage[b], self.t)
-
-
-#: The per-copy arrays of a world's state but ``adjacency`` (read-only, a neighbourhood's) and
-#: ``reward_parts`` (a tuple): what ``load_copies`` takes.
-_STATE_ARRAYS = tuple(name for name in COPY_ARRAYS if name != "adjacency")
