@@ -145,7 +145,7 @@ def test_in_the_dagger_phase_only_the_distillation_moves_the_actor(algo):
     model.learn(params.n_envs * params.n_steps * SMALL.n_uavs)  # one rollout in the buffer
     set_actor_trainable(model.policy, False)
     for start, expect_moved in ((10**6, False), (0, True)):
-        callback = DistillationCallback(1.0, 10**7, 1, SMALL.n_uavs, params.batch_size, start=start)
+        callback = DistillationCallback(1.0, 10**7, 1, SMALL.n_uavs, params.batch_size, start=start, ppo_from=10**7)
         callback.init_callback(model)
         callback.num_timesteps = 1000 * SMALL.n_uavs
         before = [p.detach().clone() for p in actor_parameters(model.policy)]

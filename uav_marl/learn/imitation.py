@@ -276,6 +276,34 @@ def actor_parameters(policy):
     return [p for name, p in policy.named_parameters() if not name.startswith(CRITIC_PREFIXES)]
 
 
+@dataclass(frozen=True)
+class Phases:
+    """A run's imitation phases by environment step, the one schedule its safeguards read:
+    PPO's update keeps off the actor for every rollout ending at or before ``ppo_from`` (the critic
+    warm-up, then DAgger); the distillation acts on the rollouts ending after ``distill_from``
+    with ``distill_weight(coef, until, t, floor)``."""
+
+    ppo_from: int = 0
+    distill_from: int = 0
+    coef: float = 0.0
+    until: int = 1
+    floor: float = 0.0
+
+    @classmethod
+    def of(cls, params) -> Phases:
+        """From ``TrainParams``: the warm-up and DAgger (``max(critic_warmup, dagger_until)``), the
+        distillation from the warm-up's end (``distill_*``, none without a teacher)."""
+        coef = params.distill_coef if params.distills else 0.0
+        return cls(max(params.critic_warmup, params.dagger_until), params.critic_warmup, coef, params.distill_until,
+                   params.distill_floor)
+
+    def ppo_moves_actor(self, env_steps: int) -> bool:
+        return env_steps > self.ppo_from
+
+    def weight(self, env_steps: int) -> float:
+        return distill_weight(self.coef, self.until, env_steps, self.floor) if env_steps > self.distill_from else 0.0
+
+
 class CriticWarmupCallback(BaseCallback):
     """The actor's parameters are frozen in every update whose rollout ends at or before
     ``env_steps`` environment steps: PPO's value loss fits the critic, the policy does not move.
@@ -322,13 +350,15 @@ class DistillationCallback(BaseCallback):
     gradient clip, ``w(t) = distill_weight(coef, until, t, floor)``; logs the weight, the cross-entropy and
     the learner's agreement with the teacher (``imitation/*`` in SB3's logger). Nothing is distilled
     from rollouts ending at or before ``start`` environment steps (the critic warm-up holds the clone);
-    after it the passes move the actor even while PPO's update is kept off it (DAgger)."""
+    after it the passes move the actor even while PPO's update is kept off it (DAgger: rollouts ending
+    at or before ``ppo_from``, where the actor is frozen again after the passes). ``Phases`` is the
+    schedule."""
 
     def __init__(self, coef: float, until: int, epochs: int, n_uavs: int, batch_size: int, floor: float = 0.0,
-                 start: int = 0):
+                 start: int = 0, ppo_from: int = 0):
         super().__init__()
-        self.coef, self.until, self.epochs, self.floor = float(coef), int(until), int(epochs), float(floor)
-        self.n_uavs, self.batch_size, self.start = int(n_uavs), int(batch_size), int(start)
+        self.phases = Phases(int(ppo_from), int(start), float(coef), int(until), float(floor))
+        self.epochs, self.n_uavs, self.batch_size = int(epochs), int(n_uavs), int(batch_size)
 
     def _on_step(self) -> bool:
         return True
@@ -336,11 +366,11 @@ class DistillationCallback(BaseCallback):
     def _on_rollout_end(self) -> None:
         policy, buffer = self.model.policy, self.model.rollout_buffer
         env_steps = self.num_timesteps // self.n_uavs
-        weight = distill_weight(self.coef, self.until, env_steps, self.floor) if env_steps > self.start else 0.0
+        weight = self.phases.weight(env_steps)
         self.logger.record("imitation/distill_weight", weight)
         if weight <= 0:
             return
-        frozen = not any(p.requires_grad for p in actor_parameters(policy))  # PPO's update is kept off it
+        frozen = not self.phases.ppo_moves_actor(env_steps)  # PPO's update is kept off the actor: thawed meanwhile
         if frozen:
             set_actor_trainable(policy, True)
         try:

@@ -475,18 +475,16 @@ class _Run:
 
 
 def safeguards(params: TrainParams, n_uavs: int) -> list:
-    """The imitation safeguards of a run's PPO, in the order they must run: the critic warm-up (or
-    DAgger phase) first, as it decides whether PPO moves the actor, then the distillation."""
-    found = []
-    if params.critic_warmup or params.dagger_until:
-        from uav_marl.learn.imitation import CriticWarmupCallback
+    """The imitation safeguards of a run's PPO, both reading one schedule (``Phases``): the critic
+    warm-up (or DAgger phase), which keeps PPO's update off the actor, and the distillation."""
+    from uav_marl.learn.imitation import CriticWarmupCallback, DistillationCallback, Phases
 
-        found.append(CriticWarmupCallback(max(params.critic_warmup, params.dagger_until), n_uavs))
+    phases, found = Phases.of(params), []
+    if phases.ppo_from:
+        found.append(CriticWarmupCallback(phases.ppo_from, n_uavs))
     if params.distills:
-        from uav_marl.learn.imitation import DistillationCallback
-
-        found.append(DistillationCallback(params.distill_coef, params.distill_until, params.distill_epochs, n_uavs,
-                                          params.batch_size, params.distill_floor, start=params.critic_warmup))
+        found.append(DistillationCallback(phases.coef, phases.until, params.distill_epochs, n_uavs, params.batch_size,
+                                          phases.floor, start=phases.distill_from, ppo_from=phases.ppo_from))
     return found
 
 
