@@ -370,9 +370,10 @@ class DistillationCallback(BaseCallback):
         self.logger.record("imitation/distill_weight", weight)
         if weight <= 0:
             return
-        frozen = not self.phases.ppo_moves_actor(env_steps)  # PPO's update is kept off the actor: thawed meanwhile
-        if frozen:
-            set_actor_trainable(policy, True)
+        # The actor moves here whatever PPO does; where PPO's update keeps off it, it is frozen again
+        # after (the schedule says so, whichever safeguard runs first).
+        frozen = not self.phases.ppo_moves_actor(env_steps)
+        set_actor_trainable(policy, True)
         try:
             self._distill(policy, buffer, weight)
         finally:
