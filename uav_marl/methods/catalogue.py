@@ -194,7 +194,8 @@ register("mappo-fpi-planner", variant_of="mappo-dagger-planner", defaults={"impr
 
 # mappo-dagger-planner, then mappo-dagger-kick-aco's PPO: from the DAgger run, PPO with the distillation
 # to planner-filter falling to a floor of 0.5, on the reward paying exploration ten times (issue 35:
-# RL on the filtered belief).
+# RL on the filtered belief). A pilot from DAgger's seed 0 (2x10^5 steps, ``results/ceiling/README.md``)
+# traded exploration for observation: +0.002 / -0.010 against its start; not shipped.
 register("mappo-dagger-kick-planner", variant_of="mappo-dagger-planner",
          defaults={**DAGGER_KICK, "bc_episodes": 320}, overrides={"w_explore": 10.0}, timesteps=300_000, cost=4.0,
          sampler="tuning.samplers:sample_kick_params",
