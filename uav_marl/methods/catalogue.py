@@ -170,13 +170,16 @@ register("mappo-fpi-aco", variant_of="mappo-dagger-aco", defaults={**DAGGER, "im
          description="mappo-dagger-aco, then one soft policy-iteration step on a critic fitted on branched "
                      "worlds, merged exactly into a policy of twice the width (beyond the paper)")
 
-# Beyond the paper (issue 35): the student sees what its teacher sees. mappo-tuned's network cloned
+# Beyond the paper (issue 35): the observation that carries the filtered belief, the window (11x11)
+# of each UAV's own filter beside the paper's channels and the clock.
+FILTER_OBSERVATION = {"belief_filter": "local", "obs_filter": True, "obs_clock": True, "obs_size": 11}
+# The student sees what its teacher sees. mappo-tuned's network cloned
 # on planner-filter's demonstrations, observing the window of its own filtered belief beside the
 # paper's channels and the clock (the teacher's staleness weight grows with it), an 11x11 window;
 # no RL. 3 shipped seeds; on the ceiling seeds 0.729 / 0.945 against its teacher's 0.737 / 0.949
 # (``results/ceiling/README.md``).
 register("mappo-bc-planner", variant_of="mappo-bc-aco", defaults={"teacher": "planner-filter", "bc_episodes": 320},
-         quick=True, overrides={"belief_filter": "local", "obs_filter": True, "obs_clock": True, "obs_size": 11},
+         quick=True, overrides=FILTER_OBSERVATION,
          description="mappo-tuned's policy cloned on planner-filter's demonstrations, observing the filtered "
                      "belief and the clock, no RL (beyond the paper)")
 # mappo-dagger-aco's DAgger on planner-filter: the learner acts, planner-filter labels its states,
@@ -196,6 +199,10 @@ register("mappo-fpi-planner", variant_of="mappo-dagger-planner", defaults={"impr
 # to planner-filter falling to a floor of 0.5, on the reward paying exploration ten times (issue 35:
 # RL on the filtered belief). A pilot from DAgger's seed 0 (2x10^5 steps, ``results/ceiling/README.md``)
 # traded exploration for observation: +0.002 / -0.010 against its start; not shipped.
+# RL only on that observation: mappo-tuned (its reward, its PPO settings, 4x10^5 steps as it was
+# trained) observing the filtered belief, no teacher (issue 35's "RL only" row).
+register("mappo-filter", variant_of="mappo-tuned", overrides=FILTER_OBSERVATION, timesteps=400_000, cost=4.0,
+         description="mappo-tuned observing the filtered belief and the clock, RL only (beyond the paper)")
 register("mappo-dagger-kick-planner", variant_of="mappo-dagger-planner",
          defaults={**DAGGER_KICK, "bc_episodes": 320}, overrides={"w_explore": 10.0}, timesteps=300_000, cost=4.0,
          sampler="tuning.samplers:sample_kick_params",
