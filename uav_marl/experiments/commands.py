@@ -18,39 +18,48 @@ from uav_marl.sim.rollout import ACTION_MODES
 PAPER_STEPS = ("fig4", "fig5", "fig6", "fig7", "report")
 
 
-def _paper(args) -> None:
-    """Every figure and table of the paper as resumable steps; a summary of what ran."""
+def paper_fig4(args, out: Path) -> None:
+    """``experiment paper``'s Fig. 4: the convergence runs trained anew (``--train``) or the
+    committed runs' curves copied."""
     import argparse
     import shutil
 
+    from uav_marl.common.paths import results_dir
+
+    quick, committed = args.quick, results_dir() / "convergence"
+    if args.train:
+        paper_algos = list(registry.names("learned", variants=False))
+        ns = argparse.Namespace(algos=paper_algos if not quick else ["ippo", "mappo"],
+                                seeds=[0, 1, 2, 3, 4] if not quick else [0],
+                                timesteps=100_000 if not quick else 3_200,
+                                eval_every=10_000 if not quick else 1_600,
+                                eval_episodes=5 if not quick else 2, jobs=args.jobs, params=None,
+                                out=str(out / "convergence"), ship=not quick, scheduler=args.scheduler,
+                                keep_checkpoints=None, title=FIG4_TITLE)
+        convergence_command(ns)
+    else:  # the committed runs of the shipped models
+        if not (committed / "summary.csv").exists():
+            raise ValueError(f"no committed convergence results in {committed}; pass --train")
+        (out / "convergence").mkdir(parents=True, exist_ok=True)
+        for name in ("curves.csv", "final_eval.csv", "summary.csv", "fig4.png"):
+            if (committed / name).exists():
+                shutil.copyfile(committed / name, out / "convergence" / name)
+
+
+def _paper(args) -> None:
+    """Every figure and table of the paper as resumable steps; a summary of what ran."""
+    import argparse
+
     from uav_marl.bench.commands import benchmark_command
     from uav_marl.bench.harness import DEFAULT_ACTION_MODE, SEED_BASE
-    from uav_marl.common.paths import results_dir
     from uav_marl.experiments.report import write_report
 
     out = Path(args.out or ("runs/paper-quick" if args.quick else "runs/paper-all"))
     force = set(args.force or ())
     quick = args.quick
-    committed = results_dir() / "convergence"
 
     def fig4() -> None:
-        if args.train:
-            paper_algos = list(registry.names("learned", variants=False))
-            ns = argparse.Namespace(algos=paper_algos if not quick else ["ippo", "mappo"],
-                                    seeds=[0, 1, 2, 3, 4] if not quick else [0],
-                                    timesteps=100_000 if not quick else 3_200,
-                                    eval_every=10_000 if not quick else 1_600,
-                                    eval_episodes=5 if not quick else 2, jobs=args.jobs, params=None,
-                                    out=str(out / "convergence"), ship=not quick, scheduler=args.scheduler,
-                                    keep_checkpoints=None, title=FIG4_TITLE)
-            convergence_command(ns)
-        else:  # the committed runs of the shipped models
-            if not (committed / "summary.csv").exists():
-                raise ValueError(f"no committed convergence results in {committed}; pass --train")
-            (out / "convergence").mkdir(parents=True, exist_ok=True)
-            for name in ("curves.csv", "final_eval.csv", "summary.csv", "fig4.png"):
-                if (committed / name).exists():
-                    shutil.copyfile(committed / name, out / "convergence" / name)
+        paper_fig4(args, out)
 
     def fig5() -> None:
         fig5_command(argparse.Namespace(method="mappo", model=None, action_mode=None, seed=SEED_BASE,

@@ -177,6 +177,30 @@ def fig6_section(root: Path) -> list[str]:
     return lines
 
 
+def table4_lines(s) -> list[str]:
+    """Table 4 of the paper against ours (the std over targets of the per-target observation rate,
+    20x20 / 10 targets) from the benchmark's summary ``s``."""
+    lines = []
+    lines += ["", "Table 4 (std over targets of the per-target observation rate, 20x20 / 10 targets), paper / ours "
+              "[95% interval]:", "", "| method | 4 UAVs | 6 UAVs | 8 UAVs | 10 UAVs |", "|---|---|---|---|---|"]
+    for method, paper in PAPER_TABLE4.items():
+        rows = s[(s.method == method) & (s.scenario == "20x20")]
+        if method == "mappo":
+            rows = rows[rows.action_mode == rows.action_mode.iloc[0]] if not rows.empty else rows
+        cells = []
+        for n, p in zip((4, 6, 8, 10), paper):
+            r = rows[rows.n_uavs == n]
+            if r.empty:
+                cells.append(f"{p} / -")
+                continue
+            lo, hi = r.observation_rate_std_ci_low.iloc[0], r.observation_rate_std_ci_high.iloc[0]
+            cells.append(f"{p} / {_fmt(r.observation_rate_std_mean.iloc[0])} [{_fmt(lo)}, {_fmt(hi)}] "
+                         f"({_verdict(p, lo, hi)})")
+        mode = "native" if rows.empty else rows.action_mode.iloc[0]
+        lines.append(f"| {_label(method, mode)} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def fig7_section(root: Path) -> list[str]:
     import pandas as pd
 
@@ -224,23 +248,7 @@ def fig7_section(root: Path) -> list[str]:
             lines.append(f"| {v} | " + " | ".join(
                 f"{int((table[v] >= table[h]).sum())} of {n_points}"
                 for table in (obs, expl) for h in ("acmommt", "aco")) + " |")
-    lines += ["", "Table 4 (std over targets of the per-target observation rate, 20x20 / 10 targets), paper / ours "
-              "[95% interval]:", "", "| method | 4 UAVs | 6 UAVs | 8 UAVs | 10 UAVs |", "|---|---|---|---|---|"]
-    for method, paper in PAPER_TABLE4.items():
-        rows = s[(s.method == method) & (s.scenario == "20x20")]
-        if method == "mappo":
-            rows = rows[rows.action_mode == rows.action_mode.iloc[0]] if not rows.empty else rows
-        cells = []
-        for n, p in zip((4, 6, 8, 10), paper):
-            r = rows[rows.n_uavs == n]
-            if r.empty:
-                cells.append(f"{p} / -")
-                continue
-            lo, hi = r.observation_rate_std_ci_low.iloc[0], r.observation_rate_std_ci_high.iloc[0]
-            cells.append(f"{p} / {_fmt(r.observation_rate_std_mean.iloc[0])} [{_fmt(lo)}, {_fmt(hi)}] "
-                         f"({_verdict(p, lo, hi)})")
-        mode = "native" if rows.empty else rows.action_mode.iloc[0]
-        lines.append(f"| {_label(method, mode)} | " + " | ".join(cells) + " |")
+    lines += table4_lines(s)
     lines += ["", "![Fig. 7](benchmark/fig7.png)", "", *_details(root, "benchmark/README.md")]
     return lines
 
