@@ -253,3 +253,22 @@ def test_the_quick_benchmark_runs_a_fixed_set_whatever_else_is_registered(monkey
             registry.unregister(name)
     tasks = benchmark_tasks(["mappo"], ["20x20"], (4,), 2, 10000, {}, one_model=True)
     assert len(tasks) == 2 and {t.model.split("/")[-1] for t in tasks} == {"seed_0.json"}
+
+
+def test_every_tuned_setting_is_the_trial_its_study_recorded():
+    """``uav_marl/methods/tuned.json`` names the study and trial of each tuned method; the values
+    are that trial's, as the study's committed ``trials.csv`` has them."""
+    import pandas as pd
+
+    from uav_marl.common.paths import PACKAGE_ROOT
+    from uav_marl.methods.catalogue import TUNED
+
+    entries = json.loads((PACKAGE_ROOT / "uav_marl" / "methods" / "tuned.json").read_text())
+    assert set(entries) == set(TUNED) and {"planner-filter", "mappo-tuned"} <= set(entries)
+    for method, entry in entries.items():
+        trials = pd.read_csv(PACKAGE_ROOT / entry["study"] / "trials.csv")
+        row = trials[trials.number == entry["trial"]].iloc[0]
+        sampled = {k: v for k, v in entry["params"].items() if f"params_{k}" in row}
+        assert sampled, method
+        assert {k: row[f"params_{k}"] for k in sampled} == sampled, method
+        assert dict(registry.get(method).defaults).items() >= sampled.items(), method
