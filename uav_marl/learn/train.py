@@ -335,9 +335,10 @@ class _Run:
         if folder.path.exists() and not self.resume and any(folder.path.iterdir()):
             raise UsageError(f"{folder.path} exists; pass --resume to continue it or choose another --out/--seed")
         if self.resume and folder.has_record():
-            self.spec = spec = _check_same_run(folder, spec, self.params)
+            self.spec = spec = _check_same_run(folder, spec, self.params)  # refuses, writes nothing
+            _record_resume(folder, spec, self.params)
         if self.resume and folder.finished():
-            # (a run extended to a larger budget by ``_check_same_run`` has its final evaluation set aside)
+            # (a run extended to a larger budget by ``_record_resume`` has its final evaluation set aside)
             print(f"{folder.path}: already finished")
             self.final = json.loads(folder.final_eval.read_text())
             return True
@@ -591,10 +592,10 @@ def teacher_curve_row(teacher: str, config: ScenarioConfig, seeds: Sequence[int]
 
 
 def _check_same_run(folder: RunFolder, spec: RunSpec, params: TrainParams) -> RunSpec:
-    """A resume must continue the run that was started: same algorithm, scenario, parameters.
-    Returns ``spec`` with the run's own ``keep_checkpoints`` where it gives none (a run started for
-    small folders stays small); another number is allowed, and recorded. Nothing is written here
-    but the record's new budget or checkpoint count (``_extend_run``)."""
+    """A resume must continue the run that was started: same algorithm, scenario, parameters, and
+    a budget at least the run's own. Returns ``spec`` with the run's own ``keep_checkpoints`` where
+    it gives none (a run started for small folders stays small; another number is allowed).
+    Nothing is written (``_record_resume`` records what the resume changes)."""
     meta = folder.record()
     saved = meta.get("params", {})
     ours = dataclasses.asdict(params)
@@ -611,15 +612,19 @@ def _check_same_run(folder: RunFolder, spec: RunSpec, params: TrainParams) -> Ru
     if not extend and saved_steps != spec.timesteps:
         raise UsageError(f"{folder.path} was started for {saved_steps} environment steps; resume it "
                          f"with --timesteps {saved_steps} (or omit --timesteps), or a larger budget to extend it")
-    # checked before anything is written: a refused resume leaves run.json as it was
-    keep_changed = spec.keep_checkpoints is not None and spec.keep_checkpoints != meta.get("keep_checkpoints")
     if spec.keep_checkpoints is None:
         spec = dataclasses.replace(spec, keep_checkpoints=meta.get("keep_checkpoints"))
-    if extend:
-        _extend_run(folder, spec, params)
-    elif keep_changed:
-        folder.write_record({**meta, "keep_checkpoints": spec.keep_checkpoints})
     return spec
+
+
+def _record_resume(folder: RunFolder, spec: RunSpec, params: TrainParams) -> None:
+    """What a resume checked by ``_check_same_run`` changes in the record: a larger budget extends
+    the run (``_extend_run``), another checkpoint count is recorded."""
+    meta = folder.record()
+    if 0 < meta["timesteps_env"] < spec.timesteps:
+        _extend_run(folder, spec, params)
+    elif spec.keep_checkpoints != meta.get("keep_checkpoints"):
+        folder.write_record({**meta, "keep_checkpoints": spec.keep_checkpoints})
 
 
 def _extend_run(folder: RunFolder, spec: RunSpec, params: TrainParams) -> None:
