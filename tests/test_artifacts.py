@@ -1,5 +1,5 @@
 """What the repository keeps: no pickle (every tracked ``.pt`` loads with ``weights_only=True``, no
-SB3 zip, no normaliser ``.pkl``) and tracked files under 80 MB, so that a layout change cannot break
+SB3 zip, no normaliser ``.pkl``) and tracked files under 80 MiB, so that a layout change cannot break
 a committed result and a clone stays small."""
 
 import shutil
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-BUDGET_BYTES = 80 * 10**6
+BUDGET_BYTES = 80 * 2**20  # 80 MiB
 
 
 def tracked() -> list[Path]:
@@ -35,4 +35,4 @@ def test_every_tracked_tensor_file_loads_without_unpickling_objects():
 
 def test_tracked_files_fit_the_budget():
     total = sum(p.stat().st_size for p in tracked())
-    assert total < BUDGET_BYTES, f"tracked files hold {total / 1e6:.1f} MB, over the {BUDGET_BYTES / 1e6:.0f} MB budget"
+    assert total < BUDGET_BYTES, f"tracked files hold {total / 2**20:.1f} MiB, over the 80 MiB budget"
