@@ -200,7 +200,8 @@ register("mappo-fpi-planner", variant_of="mappo-dagger-planner", defaults={"impr
 # RL on the filtered belief). A pilot from DAgger's seed 0 (2x10^5 steps, ``results/ceiling/README.md``)
 # traded exploration for observation: +0.002 / -0.010 against its start; not shipped.
 # RL only on that observation: mappo-tuned (its reward, its PPO settings, 4x10^5 steps as it was
-# trained) observing the filtered belief, no teacher (issue 35's "RL only" row).
+# trained) observing the filtered belief, no teacher (issue 35's "RL only" row). Two pilot runs
+# (``results/ceiling/README.md``): 0.625 / 0.676 on the ceiling seeds; not shipped.
 register("mappo-filter", variant_of="mappo-tuned", overrides=FILTER_OBSERVATION, timesteps=400_000, cost=4.0,
          description="mappo-tuned observing the filtered belief and the clock, RL only (beyond the paper)")
 register("mappo-dagger-kick-planner", variant_of="mappo-dagger-planner",
