@@ -104,6 +104,10 @@ def test_the_flat_layout_names_still_import_as_the_same_modules():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             assert importlib.import_module(f"uav_marl.{old}") is importlib.import_module(f"uav_marl.{new}")
+    from uav_marl.experiments import PAPER_STEPS, add_commands  # the old module's names, now in its commands
+    from uav_marl.experiments.commands import add_commands as commands_add
+
+    assert add_commands is commands_add and "fig7" in PAPER_STEPS
     sys.modules.pop("uav_marl.world")  # imported again, the old path warns
     with pytest.warns(DeprecationWarning, match="uav_marl.sim.world"):
         import uav_marl.world  # noqa: F401

@@ -326,6 +326,7 @@ class _Run:
         self.target = whole_rollouts(spec.timesteps, params)  # SB3 stops after the rollout reaching the budget
         self.model = self.venv = self.loaded = self.final = None
         self.start_steps = 0
+        self.bar = self.evaluation = self.progress_callback = None  # made by initial_evaluation, read by reinforce
 
     def open(self) -> bool:
         """Refuse what cannot run, before anything is written; True when the run is already finished
