@@ -6,11 +6,7 @@
 # appended and finished settings skipped by `evaluate`'s own rule).
 case "${1:-}" in -h|--help) sed -n '2,/^[^#]/p' "$0" | sed '$d' | sed 's/^# \{0,1\}//'; exit 0;; esac
 set -euo pipefail
-HERE=$(cd "$(dirname "$0")" && pwd)  # the scripts (summary.py, fig7.py and the plugin fpi.py)
-cd "$HERE/../../../../results/kickstart/pilots/fitted_critic"  # the data
-export PYTHONPATH=$HERE UAV_MARL_PLUGINS=fpi
-fpi() { UAV_MARL_MODELS=$PWD/models uav-marl "$@"; }
-modes="--action-modes sample spread"
+source "$(dirname "$0")/setup.bash"  # HERE, the data folder, fpi, modes
 uav-marl evaluate --method mappo-dagger-aco --scenario train --episodes 100 --seed 10000 $modes --out validation/episodes.csv
 fpi evaluate --method pilot-fpi --scenario train --episodes 100 --seed 10000 $modes --out validation/episodes.csv
 for m in mappo-dagger-aco acmommt aco greedy lawnmower; do

@@ -6,11 +6,7 @@
 # runs in the pilot's data folder results/kickstart/pilots/fitted_critic); rerunning resumes.
 case "${1:-}" in -h|--help) sed -n '2,/^[^#]/p' "$0" | sed '$d' | sed 's/^# \{0,1\}//'; exit 0;; esac
 set -euo pipefail
-HERE=$(cd "$(dirname "$0")" && pwd)  # the scripts (summary.py, fig7.py and the plugin fpi.py)
-cd "$HERE/../../../../results/kickstart/pilots/fitted_critic"  # the data
-export PYTHONPATH=$HERE UAV_MARL_PLUGINS=fpi
-fpi() { UAV_MARL_MODELS=$PWD/models uav-marl "$@"; }
-modes="--action-modes sample spread"
+source "$(dirname "$0")/setup.bash"  # HERE, the data folder, fpi, modes
 for s in "80000 final80" "90000 final90"; do
     set -- $s
     for m in acmommt aco greedy lawnmower mappo-dagger-aco mappo-fpi-aco; do

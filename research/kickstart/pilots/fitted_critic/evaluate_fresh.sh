@@ -6,11 +6,7 @@
 # folder results/kickstart/pilots/fitted_critic); rerunning resumes.
 case "${1:-}" in -h|--help) sed -n '2,/^[^#]/p' "$0" | sed '$d' | sed 's/^# \{0,1\}//'; exit 0;; esac
 set -euo pipefail
-HERE=$(cd "$(dirname "$0")" && pwd)  # the scripts (summary.py, fig7.py and the plugin fpi.py)
-cd "$HERE/../../../../results/kickstart/pilots/fitted_critic"  # the data
-export PYTHONPATH=$HERE UAV_MARL_PLUGINS=fpi
-fpi() { UAV_MARL_MODELS=$PWD/models uav-marl "$@"; }
-modes="--action-modes sample spread"
+source "$(dirname "$0")/setup.bash"  # HERE, the data folder, fpi, modes
 for m in mappo-dagger-aco acmommt aco greedy lawnmower; do
     uav-marl evaluate --method $m --scenario train --episodes 100 --seed 60000 $modes --out fresh/episodes.csv
 done
