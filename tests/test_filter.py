@@ -150,3 +150,29 @@ def test_filter_fields_are_checked():
         ScenarioConfig(obs_filter=True)
     with pytest.raises(ValueError, match="obs_filter"):
         ScenarioConfig(belief_filter="local", obs_filter=1)
+
+
+def test_order_channel_marks_the_earlier_linked_uavs():
+    config = get_scenario("train").replace(belief_filter="local", obs_filter=True, obs_order=True, obs_clock=True,
+                                           obs_size=11, n_uavs=8)
+    world = _run(config, seeds=(5, 6, 7), steps=15)
+    obs = world.observations()
+    assert obs.shape[2] == 6  # P, E/t, L, the filter, the order, the clock (last)
+    assert np.allclose(obs[:, :, 3], world.windows(world.filtered_probability()))
+    order = obs[:, :, 4]
+    half = config.obs_size // 2
+    pos = world.uav_positions
+    expected = np.zeros_like(order)
+    for b in range(world.batch):  # an independent recount, UAV pair by UAV pair
+        for i in range(config.n_uavs):
+            for j in range(i):
+                if np.hypot(*(pos[b, i] - pos[b, j])) <= config.comm_radius:
+                    dx, dy = pos[b, j] - pos[b, i] + half
+                    if 0 <= dx < config.obs_size and 0 <= dy < config.obs_size:
+                        expected[b, i, dx, dy] = 1.0
+    assert expected.sum() > 0 and np.array_equal(order, expected)
+    assert not order[:, 0].any()  # UAV 0 decides first
+    alone = _run(config.replace(comm_radius=0.0), seeds=(5,), steps=5).observations()
+    assert not alone[:, :, 4].any()
+    with pytest.raises(ValueError, match="obs_order"):
+        ScenarioConfig(obs_order="yes")

@@ -188,6 +188,16 @@ register("mappo-dagger-planner", variant_of="mappo-bc-planner", defaults={**DAGG
          timesteps=100_000, cost=1.5, sampler="tuning.samplers:sample_dagger_params",
          description="mappo-bc-planner, then DAgger on planner-filter's actions in the learner's own states "
                      "(beyond the paper)")
+# The team's decision order observed (``obs_order``): planner-filter's UAVs decide in index order, each
+# yielding to the claims of the earlier UAVs it is linked with (without them the planner observes 0.690
+# instead of 0.737 on the ceiling seeds), which a parameter-shared student cannot know from the paper's
+# location map. The same clone and DAgger with that channel, on 640 demonstrations cloned for 16 epochs
+# (issue 35).
+ORDER_OBSERVATION = {**FILTER_OBSERVATION, "obs_order": True}
+register("mappo-dagger-planner-order", variant_of="mappo-dagger-planner",
+         defaults={"bc_episodes": 640, "bc_epochs": 16}, overrides=ORDER_OBSERVATION,
+         description="mappo-dagger-planner observing the team's decision order: the cells of the lower-index "
+                     "UAVs it is linked with (beyond the paper)")
 # mappo-dagger-planner, then mappo-fpi-aco's soft policy-iteration step on a critic fitted on branched
 # worlds (uav_marl.learn.improve), with mappo-fpi-aco's settings.
 register("mappo-fpi-planner", variant_of="mappo-dagger-planner", defaults={"improve_episodes": 400}, cost=5.0,

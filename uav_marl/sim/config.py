@@ -21,7 +21,7 @@ TRACKING_REWARDS = ("per_uav", "shared")
 EXPLORATION_REWARDS = ("difference", "refresh", "coverage")
 #: Fields that shape what a UAV observes: the only ones of a method's training variant that also
 #: apply when it is evaluated (its network is built for them); the world is the scenario's.
-OBSERVATION_FIELDS = ("obs_size", "obs_summary", "obs_clock", "belief_filter", "obs_filter")
+OBSERVATION_FIELDS = ("obs_size", "obs_summary", "obs_clock", "belief_filter", "obs_filter", "obs_order")
 #: The beliefs a world can keep beside the paper's maps (``uav_marl.sim.belief.filter_step``).
 BELIEF_FILTERS = ("none", "local", "team")
 REAL_FIELDS = ("p_detect", "p_false_alarm", "sensing_radius", "comm_radius", "decay", "w_track", "w_explore",
@@ -86,6 +86,12 @@ class ScenarioConfig:
         obs_filter: beyond the paper. Add the window of the UAV's filtered belief (the probability
             of a target per cell) as a channel of the observation, after the paper's three and the
             summary's; needs ``belief_filter`` other than ``"none"``.
+        obs_order: beyond the paper. Add the team's decision order as a channel, after the filter's:
+            the window of the cells of the lower-index UAVs this UAV is linked with this step (1 at
+            each, 0 elsewhere; always 0 for UAV 0 and without links). A team that decides in index
+            order, as ``planner-filter`` does (each UAV yields to the claims of the earlier UAVs it
+            exchanged maps with), is one a parameter-shared policy cannot imitate without knowing
+            which of its neighbours decide before it.
     """
 
     width: int = 20
@@ -110,6 +116,7 @@ class ScenarioConfig:
     obs_clock: bool = False
     belief_filter: str = "none"
     obs_filter: bool = False
+    obs_order: bool = False
 
     def __post_init__(self) -> None:
         for name in ("width", "height", "n_uavs", "n_targets", "max_steps", "obs_size"):
@@ -166,7 +173,7 @@ class ScenarioConfig:
                               ("exploration_reward", EXPLORATION_REWARDS), ("belief_filter", BELIEF_FILTERS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ScenarioConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("obs_summary", "obs_clock", "obs_filter"):
+        for name in ("obs_summary", "obs_clock", "obs_filter", "obs_order"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"ScenarioConfig.{name} must be true or false, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))

@@ -21,8 +21,8 @@ N_ACTIONS = len(MOVES)
 
 def observation_channels(config: ScenarioConfig) -> int:
     """3 (the paper's windows of P, E / t, L), +2 with ``obs_summary``, +1 with ``obs_filter``, +1
-    with ``obs_clock`` (last)."""
-    return 3 + 2 * config.obs_summary + config.obs_filter + config.obs_clock
+    with ``obs_order``, +1 with ``obs_clock`` (last)."""
+    return 3 + 2 * config.obs_summary + config.obs_filter + config.obs_order + config.obs_clock
 
 
 def state_channels(config: ScenarioConfig) -> int:

@@ -304,7 +304,8 @@ class World:
     # ------------------------------------------------------------------ views
     def observations(self) -> np.ndarray:
         """float32 ``(B, n, C, L_o, L_o)``: windows of ``P``, ``E / max(t, 1)`` and ``L`` (and with
-        ``obs_summary`` block means of the whole ``P`` and ``E / t``)."""
+        ``obs_summary`` block means of the whole ``P`` and ``E / t``, then the variants' channels in
+        ``grid.observation_channels``'s order)."""
         c = self.config
         index, inside = self._window_cells()
         obs = np.empty((self.batch, c.n_uavs, observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
@@ -317,9 +318,20 @@ class World:
             obs[:, :, 4] = block_means(self.search_status / float(max(self.t, 1)), c.obs_size)
         if c.obs_filter:
             obs[:, :, 3 + 2 * c.obs_summary] = self.windows(self.filtered_probability())
+        if c.obs_order:
+            obs[:, :, 3 + 2 * c.obs_summary + c.obs_filter] = self.windows(self.earlier_linked_cells())
         if c.obs_clock:
             obs[:, :, -1] = self.clock()
         return obs
+
+    def earlier_linked_cells(self) -> np.ndarray:
+        """float32 ``(B, n, W, H)``: per UAV ``i``, 1 at the cells of the UAVs ``j < i`` it is linked
+        with this step (``obs_order``'s map; several UAVs in one cell still make 1)."""
+        maps = np.zeros((self.batch, self.config.n_uavs, *self.shape), dtype=np.float32)
+        b, i, j = np.nonzero(np.tril(self.adjacency, k=-1))
+        cells = self.uav_positions[b, j]
+        maps[b, i, cells[:, 0], cells[:, 1]] = 1.0
+        return maps
 
     def _window_cells(self) -> tuple[np.ndarray, np.ndarray]:
         """Each UAV's window as flat indices into its own ``(B, n, W, H)`` maps, and whether each
