@@ -198,6 +198,10 @@ register("mappo-dagger-planner-order", variant_of="mappo-dagger-planner",
          defaults={"bc_episodes": 640, "bc_epochs": 16}, overrides=ORDER_OBSERVATION,
          description="mappo-dagger-planner observing the team's decision order: the cells of the lower-index "
                      "UAVs it is linked with (beyond the paper)")
+register("mappo-fpi-planner-order", variant_of="mappo-dagger-planner-order", defaults={"improve_episodes": 400},
+         cost=5.0,
+         description="mappo-dagger-planner-order, then one soft policy-iteration step on a critic fitted on "
+                     "branched worlds (beyond the paper)")
 # mappo-dagger-planner, then mappo-fpi-aco's soft policy-iteration step on a critic fitted on branched
 # worlds (uav_marl.learn.improve), with mappo-fpi-aco's settings.
 register("mappo-fpi-planner", variant_of="mappo-dagger-planner", defaults={"improve_episodes": 400}, cost=5.0,
