@@ -176,3 +176,15 @@ def test_order_channel_marks_the_earlier_linked_uavs():
     assert not alone[:, :, 4].any()
     with pytest.raises(ValueError, match="obs_order"):
         ScenarioConfig(obs_order="yes")
+
+
+def test_order_channel_in_the_pettingzoo_env():
+    from pettingzoo.test import parallel_api_test
+
+    from uav_marl.envs.search_track import parallel_env
+
+    env = parallel_env("train", belief_filter="local", obs_filter=True, obs_order=True, obs_size=11, max_steps=20)
+    parallel_api_test(env, num_cycles=25)
+    obs, _ = env.reset(seed=3)
+    assert obs["uav_0"].shape == (5, 11, 11) and not obs["uav_0"][4].any()
+    assert env.observation_space("uav_1").shape == (5, 11, 11)

@@ -189,15 +189,18 @@ register("mappo-dagger-planner", variant_of="mappo-bc-planner", defaults={**DAGG
          description="mappo-bc-planner, then DAgger on planner-filter's actions in the learner's own states "
                      "(beyond the paper)")
 # The team's decision order observed (``obs_order``): planner-filter's UAVs decide in index order, each
-# yielding to the claims of the earlier UAVs it is linked with (without them the planner observes 0.690
-# instead of 0.737 on the ceiling seeds), which a parameter-shared student cannot know from the paper's
-# location map. The same clone and DAgger with that channel, on 640 demonstrations cloned for 16 epochs
-# (issue 35).
+# yielding to the cells the earlier UAVs it is linked with have just claimed (taking those UAVs where
+# they are now instead, the planner observes 0.726 instead of 0.737 on the ceiling seeds), and a
+# parameter-shared student cannot tell those neighbours from the others in the paper's location map. The same clone and DAgger with that channel, on 640 demonstrations cloned for 16 epochs
+# (issue 35). Three pilot runs: held-out agreement 0.80-0.81 (0.75-0.76 for mappo-dagger-planner), rates
+# 0.729 / 0.947 on the ceiling seeds, level with mappo-dagger-planner; not shipped (results/ceiling/README.md).
 ORDER_OBSERVATION = {**FILTER_OBSERVATION, "obs_order": True}
 register("mappo-dagger-planner-order", variant_of="mappo-dagger-planner",
          defaults={"bc_episodes": 640, "bc_epochs": 16}, overrides=ORDER_OBSERVATION,
          description="mappo-dagger-planner observing the team's decision order: the cells of the lower-index "
                      "UAVs it is linked with (beyond the paper)")
+# Then the fitted-critic step; a one-seed pilot of 80 labelled episodes: +0.005 exploration for -0.005
+# observation against its start; not shipped.
 register("mappo-fpi-planner-order", variant_of="mappo-dagger-planner-order", defaults={"improve_episodes": 400},
          cost=5.0,
          description="mappo-dagger-planner-order, then one soft policy-iteration step on a critic fitted on "

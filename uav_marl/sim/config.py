@@ -91,7 +91,8 @@ class ScenarioConfig:
             each, 0 elsewhere; always 0 for UAV 0 and without links). A team that decides in index
             order, as ``planner-filter`` does (each UAV yields to the claims of the earlier UAVs it
             exchanged maps with), is one a parameter-shared policy cannot imitate without knowing
-            which of its neighbours decide before it.
+            which of its neighbours decide before it; the channel shows where they are, not the
+            cells they claim.
     """
 
     width: int = 20
