@@ -191,9 +191,10 @@ register("mappo-dagger-planner", variant_of="mappo-bc-planner", defaults={**DAGG
 # The team's decision order observed (``obs_order``): planner-filter's UAVs decide in index order, each
 # yielding to the cells the earlier UAVs it is linked with have just claimed (taking those UAVs where
 # they are now instead, the planner observes 0.726 instead of 0.737 on the ceiling seeds), and a
-# parameter-shared student cannot tell those neighbours from the others in the paper's location map. The same clone and DAgger with that channel, on 640 demonstrations cloned for 16 epochs
-# (issue 35). Three pilot runs: held-out agreement 0.80-0.81 (0.75-0.76 for mappo-dagger-planner), rates
-# 0.729 / 0.947 on the ceiling seeds, level with mappo-dagger-planner; not shipped (results/ceiling/README.md).
+# parameter-shared student cannot tell those neighbours from the others in the paper's location map.
+# The same clone and DAgger with that channel, on 640 demonstrations cloned for 16 epochs (issue 35).
+# Three pilot runs: held-out agreement 0.80-0.81 (0.75-0.76 for mappo-dagger-planner), rates 0.729 /
+# 0.947 on the ceiling seeds, level with mappo-dagger-planner; not shipped (results/ceiling/README.md).
 ORDER_OBSERVATION = {**FILTER_OBSERVATION, "obs_order": True}
 register("mappo-dagger-planner-order", variant_of="mappo-dagger-planner",
          defaults={"bc_episodes": 640, "bc_epochs": 16}, overrides=ORDER_OBSERVATION,
