@@ -64,7 +64,7 @@ class PolicyPredictor:
 
         if observations.shape[-3:] != (self.channels, self.obs_size, self.obs_size):
             raise ValueError(f"{self.method} was trained on {self.channels}x{self.obs_size}x{self.obs_size} "
-                             f"observations (obs_size, obs_summary, obs_clock), "
+                             f"observations (obs_size, obs_summary, obs_filter, obs_order, obs_clock), "
                              f"got {'x'.join(map(str, observations.shape[-3:]))}")
         obs = {"obs": th.as_tensor(observations, dtype=th.float32, device=self.device),
                "action_mask": th.as_tensor(np.asarray(masks, dtype=np.float32), device=self.device)}
@@ -245,10 +245,9 @@ def _policy_fields(js, info: dict, params_class) -> tuple[Any, int, int]:
     obs_size, channels = info["obs_size"], info.get("obs_channels", 3)
     if isinstance(obs_size, bool) or not isinstance(obs_size, int) or obs_size < 1 or obs_size % 2 == 0:
         raise ValueError(f"{js}: field 'obs_size' must be an odd integer >= 1, got {obs_size!r}")
-    if isinstance(channels, bool) or not isinstance(channels, int) or channels not in (3, 4, 5, 6):
-        raise ValueError(f"{js}: field 'obs_channels' must be 3 (the paper's windows), 5 (with obs_summary), "
-                         f"or one more with obs_clock, "
-                         f"got {channels!r}")
+    if isinstance(channels, bool) or not isinstance(channels, int) or not 3 <= channels <= 8:
+        raise ValueError(f"{js}: field 'obs_channels' must be 3 (the paper's windows) to 8 (two more with "
+                         f"obs_summary, one more each with obs_filter, obs_order and obs_clock), got {channels!r}")
     return params, obs_size, channels
 
 
