@@ -1,8 +1,9 @@
 """What the student of planner-filter cannot see: the teacher played with a part of it taken out.
 
-``python research/ceiling/planner_ablations.py ABLATION OUT.csv [--episodes N] [--seed S] [--jobs J]``
-plays ``planner-filter`` (its tuned settings) on the ceiling's training seeds with one part removed
-and appends one row per episode to ``OUT.csv`` (``uav-marl evaluate``'s rows; rerun to resume):
+``python research/ceiling/planner_ablations.py ABLATION OUT.csv [--fig7] [--episodes N] [--seed S] [--jobs J]``
+plays ``planner-filter`` (its tuned settings) on the ceiling's training seeds with one part changed
+and appends one row per episode to ``OUT.csv`` (``uav-marl evaluate``'s rows; rerun to resume);
+``--fig7``: at Fig. 7's twelve points instead (30 episodes each, as ``experiment ceiling``):
 
 - ``no-claims``: ``plan_moves`` gets an all-false ``shares``: a UAV takes no account of the earlier
   UAVs it is linked with at all (neither their claims nor their cells; the controller leaves them
@@ -32,7 +33,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description="planner-filter with one part taken out, on the ceiling's seeds")
     ap.add_argument("ablation", choices=ABLATIONS)
     ap.add_argument("out", metavar="OUT.csv", help="episodes CSV (appended; rerun to resume)")
-    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--fig7", action="store_true", help="Fig. 7's twelve points instead of the training scenario")
+    ap.add_argument("--episodes", type=int, default=None, help="episodes per setting (default 100; 30 with --fig7)")
     ap.add_argument("--seed", type=int, default=200000, help="first episode seed (the ceiling's training seeds)")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (no-claims: 1, the patch is in-process)")
     a = ap.parse_args()
@@ -41,8 +43,11 @@ def main() -> int:
     from uav_marl.cli import main as cli
     from uav_marl.methods.registry import get
 
-    argv = ["evaluate", "--method", "planner-filter", "--scenario", "train", "--episodes", str(a.episodes),
-            "--seed", str(a.seed), "--out", a.out]
+    episodes = a.episodes or (30 if a.fig7 else 100)
+    settings = ([["--scenario", s, "--uavs", "4", "6", "8", "10"] for s in ("20x20", "30x30", "40x40")] if a.fig7
+                else [["--scenario", "train"]])
+    argvs = [["evaluate", "--method", "planner-filter", *where, "--episodes", str(episodes), "--seed", str(a.seed),
+              "--out", a.out] for where in settings]
     if a.ablation in ("no-claims", "cells-not-claims"):
         plan_moves = planner.plan_moves
 
@@ -53,11 +58,11 @@ def main() -> int:
             return plan_moves(mass, staleness, own_cells, masks, np.zeros_like(shares), fixed, *rest, **kw)
 
         planner.plan_moves = without_claims
-        return cli([*argv, "--jobs", "1"])
+        return max(cli([*argv, "--jobs", "1"]) for argv in argvs)
     with tempfile.TemporaryDirectory() as tmp:
         params = Path(tmp) / "params.json"
         params.write_text(json.dumps({"planner-filter": {**get("planner-filter").defaults, "w_future": 0.0}}))
-        return cli([*argv, "--jobs", str(a.jobs), "--params", str(params)])
+        return max(cli([*argv, "--jobs", str(a.jobs), "--params", str(params)]) for argv in argvs)
 
 
 if __name__ == "__main__":
