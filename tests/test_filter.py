@@ -6,6 +6,7 @@ from scipy import ndimage
 
 from uav_marl.sim import belief
 from uav_marl.sim.config import ScenarioConfig, get_scenario
+from uav_marl.sim.grid import MAX_OBSERVATION_CHANNELS, observation_channels
 from uav_marl.sim.world import World
 
 
@@ -176,6 +177,9 @@ def test_order_channel_marks_the_earlier_linked_uavs():
     assert not alone[:, :, 4].any()
     with pytest.raises(ValueError, match="obs_order"):
         ScenarioConfig(obs_order="yes")
+    every = config.replace(obs_summary=True)
+    channels = _run(every, seeds=(1,), steps=1).observations().shape[2]
+    assert observation_channels(every) == MAX_OBSERVATION_CHANNELS == channels
 
 
 def test_order_channel_in_the_pettingzoo_env():

@@ -1,4 +1,4 @@
-"""What the student of planner-filter cannot see: the teacher played with a part of it taken out.
+"""What the student of planner-filter cannot see: the teacher played with one part of it changed.
 
 ``python research/ceiling/planner_ablations.py ABLATION OUT.csv [--fig7] [--episodes N] [--seed S] [--jobs J]``
 plays ``planner-filter`` (its tuned settings) on the ceiling's training seeds with one part changed
@@ -30,13 +30,13 @@ ABLATIONS = ("no-claims", "cells-not-claims", "no-future")
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description="planner-filter with one part taken out, on the ceiling's seeds")
+    ap = argparse.ArgumentParser(description="planner-filter with one part changed, on the ceiling's seeds")
     ap.add_argument("ablation", choices=ABLATIONS)
     ap.add_argument("out", metavar="OUT.csv", help="episodes CSV (appended; rerun to resume)")
     ap.add_argument("--fig7", action="store_true", help="Fig. 7's twelve points instead of the training scenario")
     ap.add_argument("--episodes", type=int, default=None, help="episodes per setting (default 100; 30 with --fig7)")
     ap.add_argument("--seed", type=int, default=200000, help="first episode seed (the ceiling's training seeds)")
-    ap.add_argument("--jobs", type=int, default=1, help="worker processes (no-claims: 1, the patch is in-process)")
+    ap.add_argument("--jobs", type=int, default=1, help="processes for no-future (the others: 1)")
     a = ap.parse_args()
 
     import baselines.planner as planner

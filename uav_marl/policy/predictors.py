@@ -16,6 +16,7 @@ from gymnasium import spaces
 
 from uav_marl.common.memory import check_fits
 from uav_marl.policy.networks import CRITIC_PREFIXES, parameter_shapes, policy_kwargs
+from uav_marl.sim.grid import MAX_OBSERVATION_CHANNELS
 
 #: Version tag of the shipped policy format (weights + JSON, no pickles).
 POLICY_FORMAT = "uav-marl-policy/1"
@@ -245,8 +246,9 @@ def _policy_fields(js, info: dict, params_class) -> tuple[Any, int, int]:
     obs_size, channels = info["obs_size"], info.get("obs_channels", 3)
     if isinstance(obs_size, bool) or not isinstance(obs_size, int) or obs_size < 1 or obs_size % 2 == 0:
         raise ValueError(f"{js}: field 'obs_size' must be an odd integer >= 1, got {obs_size!r}")
-    if isinstance(channels, bool) or not isinstance(channels, int) or not 3 <= channels <= 8:
-        raise ValueError(f"{js}: field 'obs_channels' must be 3 (the paper's windows) to 8 (two more with "
+    if isinstance(channels, bool) or not isinstance(channels, int) or not 3 <= channels <= MAX_OBSERVATION_CHANNELS:
+        raise ValueError(f"{js}: field 'obs_channels' must be 3 (the paper's windows) to {MAX_OBSERVATION_CHANNELS} "
+                         f"(two more with "
                          f"obs_summary, one more each with obs_filter, obs_order and obs_clock), got {channels!r}")
     return params, obs_size, channels
 

@@ -19,6 +19,10 @@ MOVES = np.array(
 N_ACTIONS = len(MOVES)
 
 
+#: The most window channels a UAV observes: every variant's channel on (``observation_channels``).
+MAX_OBSERVATION_CHANNELS = 3 + 2 + 1 + 1 + 1
+
+
 def observation_channels(config: ScenarioConfig) -> int:
     """3 (the paper's windows of P, E / t, L), +2 with ``obs_summary``, +1 with ``obs_filter``, +1
     with ``obs_order``, +1 with ``obs_clock`` (last)."""
