@@ -6,7 +6,7 @@ from scipy import ndimage
 
 from uav_marl.sim import belief
 from uav_marl.sim.config import ScenarioConfig, get_scenario
-from uav_marl.sim.grid import MAX_OBSERVATION_CHANNELS, observation_channels
+from uav_marl.sim.grid import MAX_OBSERVATION_CHANNELS, MOVES, claims_channel, observation_channels
 from uav_marl.sim.world import World
 
 
@@ -177,7 +177,7 @@ def test_order_channel_marks_the_earlier_linked_uavs():
     assert not alone[:, :, 4].any()
     with pytest.raises(ValueError, match="obs_order"):
         ScenarioConfig(obs_order="yes")
-    every = config.replace(obs_summary=True)
+    every = config.replace(obs_summary=True, obs_claims=True)
     channels = _run(every, seeds=(1,), steps=1).observations().shape[2]
     assert observation_channels(every) == MAX_OBSERVATION_CHANNELS == channels
 
@@ -192,3 +192,112 @@ def test_order_channel_in_the_pettingzoo_env():
     obs, _ = env.reset(seed=3)
     assert obs["uav_0"].shape == (5, 11, 11) and not obs["uav_0"][4].any()
     assert env.observation_space("uav_1").shape == (5, 11, 11)
+
+
+CLAIMS = dict(belief_filter="local", obs_filter=True, obs_claims=True, obs_clock=True, obs_size=11)
+
+
+def test_claims_channel_marks_the_cells_the_earlier_linked_uavs_move_to():
+    config = get_scenario("train").replace(n_uavs=8, **CLAIMS)
+    world = _run(config, seeds=(5, 6, 7), steps=15)
+    channel = claims_channel(config)
+    assert channel == 4 and observation_channels(config) == 6
+    assert not world.observations()[:, :, channel].any()  # filled by the one who decides
+    rng = np.random.default_rng(1)
+    actions = np.stack([[rng.choice(np.flatnonzero(m)) for m in world.masks[b]] for b in range(world.batch)])
+    claims = world.claims_windows(actions)
+    half, pos = config.obs_size // 2, world.uav_positions
+    expected = np.zeros_like(claims)
+    for b in range(world.batch):  # an independent recount, UAV pair by UAV pair
+        for i in range(config.n_uavs):
+            for j in range(i):
+                if np.hypot(*(pos[b, i] - pos[b, j])) <= config.comm_radius:
+                    dx, dy = pos[b, j] + MOVES[actions[b, j]] - pos[b, i] + half
+                    if 0 <= dx < config.obs_size and 0 <= dy < config.obs_size:
+                        expected[b, i, dx, dy] = 1.0
+    assert expected.sum() > 0 and np.array_equal(claims, expected)
+    later = actions.copy()
+    later[:, 4:] = 0  # UAV i reads only the actions of UAVs j < i
+    assert np.array_equal(world.claims_windows(later)[:, :5], claims[:, :5])
+    with pytest.raises(ValueError, match="obs_claims"):
+        ScenarioConfig(obs_claims=2)
+
+
+class _ClaimReader:
+    """A feed-forward policy predictor that prefers the moves away from the claims it reads."""
+
+    recurrent = False
+    method = "claim-reader"
+
+    def __init__(self, channel):
+        self.channel, self.seen = channel, []
+
+    def initial_state(self, rows):
+        return None
+
+    def action_probabilities(self, observations, masks, state=None, episode_start=None):
+        self.seen.append(observations.copy())
+        claims = observations[:, self.channel]
+        half = claims.shape[-1] // 2
+        near = np.array([claims[:, half + dx - 1 : half + dx + 2, half + dy - 1 : half + dy + 2].sum(axis=(1, 2))
+                         for dx, dy in MOVES]).T
+        logits = -near + 0.01 * np.arange(9)
+        p = np.exp(logits) * masks
+        return p / p.sum(axis=1, keepdims=True), None
+
+
+def test_a_policy_reading_the_claims_decides_in_index_order():
+    from uav_marl.sim.rollout import run_episodes
+
+    config = get_scenario("train").replace(n_uavs=6, max_steps=12, **CLAIMS)
+    channel = claims_channel(config)
+    reader = _ClaimReader(channel)
+    steps = []
+
+    def record(world, obs, actions):
+        assert np.array_equal(obs[:, :, channel], world.claims_windows(actions))  # filled from the team's actions
+        steps.append(obs.copy())
+
+    for mode in ("argmax", "spread"):
+        reader.seen.clear(), steps.clear()
+        run_episodes(reader, config, [11, 12], method="claim-reader", action_mode=mode, batch=2, on_batch_step=record)
+        assert len(reader.seen) == config.max_steps * config.n_uavs  # one forward pass per UAV index and step
+        for t, obs in enumerate(steps):
+            for i in range(config.n_uavs):  # what UAV i's pass read is its row of the filled channel
+                assert np.array_equal(reader.seen[t * config.n_uavs + i], obs[:, i])
+        assert sum(obs[:, :, channel].sum() for obs in steps) > 0
+    with pytest.raises(ValueError, match="recurrent"):
+        reader.recurrent = True
+        run_episodes(reader, config, [11], method="claim-reader", action_mode="argmax", batch=1)
+
+
+def test_a_teachers_demonstrations_record_its_own_claims():
+    from uav_marl.learn.imitation import collect_demonstrations
+
+    config = get_scenario("train").replace(n_uavs=6, max_steps=10, **CLAIMS)
+    demos = collect_demonstrations("planner-filter", config, [21, 22])
+    world = World(config, 2)
+    world.reset([21, 22])
+    channel = claims_channel(config)
+    for t in range(config.max_steps):  # the recorded actions replayed: same worlds, same claims
+        assert np.array_equal(demos.observations[:, t, :, channel], world.claims_windows(demos.actions[:, t]))
+        world.step(demos.actions[:, t])
+    assert demos.observations[:, :, :, channel].any()
+
+
+def test_claims_channel_in_the_pettingzoo_env_and_rl_refused(tmp_path):
+    from pettingzoo.test import parallel_api_test
+
+    from uav_marl.common.errors import UsageError
+    from uav_marl.envs.search_track import parallel_env
+    from uav_marl.learn.runs import RunSpec
+    from uav_marl.learn.train import train
+
+    env = parallel_env("train", max_steps=20, **CLAIMS)
+    parallel_api_test(env, num_cycles=25)
+    obs, _ = env.reset(seed=3)
+    assert obs["uav_1"].shape == (6, 11, 11) and not obs["uav_1"][4].any()
+    spec = RunSpec("mappo", "train", seed=0, timesteps=32, out=str(tmp_path), overrides=CLAIMS)
+    with pytest.raises(UsageError, match="obs_claims.*cloning only"):
+        train(spec, progress=False)
+    assert not any(tmp_path.iterdir())

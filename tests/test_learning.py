@@ -340,7 +340,7 @@ def test_model_files_are_checked_against_the_method(tmp_path):
         (lambda d: d["params"].update(channels="abc"), "channels must be a finite number"),
         (lambda d: d.update(obs_size=6), "'obs_size' must be an odd integer"),
         (lambda d: d.update(obs_channels="3"), "'obs_channels' must be 3"),
-        (lambda d: d.update(obs_channels=9), "'obs_channels' must be 3 .* to 8"),
+        (lambda d: d.update(obs_channels=10), "'obs_channels' must be 3 .* to 9"),
     ]
     for edit, needle in edits:
         broken = copy.deepcopy(info)

@@ -284,6 +284,10 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         raise UsageError(f"{spec.algo}: 0 environment steps means imitation only, which needs a teacher "
                          "(--teacher HEURISTIC)")
     config = spec.config()
+    if config.obs_claims and spec.timesteps > 0:
+        raise UsageError(f"{spec.algo}: obs_claims is filled as the UAVs decide in index order, which the vector "
+                         f"envs of RL and DAgger do not do; train it by cloning only (0 environment steps), "
+                         f"got {spec.timesteps}")
     run_dir = spec.directory
     busy = f"{run_dir} is being trained by another process; wait for it, or choose another --out or --seed"
     with FileLock(run_dir.with_name(f".{run_dir.name}.lock"), busy, error=UsageError):

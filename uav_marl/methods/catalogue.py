@@ -200,6 +200,15 @@ register("mappo-dagger-planner-order", variant_of="mappo-dagger-planner",
          defaults={"bc_episodes": 640, "bc_epochs": 16}, overrides=ORDER_OBSERVATION,
          description="mappo-dagger-planner observing the team's decision order: the cells of the lower-index "
                      "UAVs it is linked with (beyond the paper)")
+# The claims themselves observed (``obs_claims``): the UAVs decide in index order, each reading the cells
+# its earlier linked neighbours have just chosen, the within-step exchange planner-filter's UAVs make
+# (the rollout decodes one UAV index at a time; the demonstrations hold the teacher's own claims).
+# Cloning only: the vector envs of DAgger and PPO do not decode in order (issue 35).
+CLAIMS_OBSERVATION = {**FILTER_OBSERVATION, "obs_claims": True}
+register("mappo-bc-planner-claims", variant_of="mappo-bc-planner", defaults={"bc_episodes": 640, "bc_epochs": 16},
+         overrides=CLAIMS_OBSERVATION,
+         description="mappo-bc-planner reading the cells its lower-index linked neighbours have just claimed, "
+                     "the UAVs deciding in index order (beyond the paper)")
 # Then the fitted-critic step; a one-seed pilot of 80 labelled episodes: +0.005 exploration for -0.005
 # observation against its start; not shipped.
 register("mappo-fpi-planner-order", variant_of="mappo-dagger-planner-order", defaults={"improve_episodes": 400},

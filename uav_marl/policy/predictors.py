@@ -65,7 +65,7 @@ class PolicyPredictor:
 
         if observations.shape[-3:] != (self.channels, self.obs_size, self.obs_size):
             raise ValueError(f"{self.method} was trained on {self.channels}x{self.obs_size}x{self.obs_size} "
-                             f"observations (obs_size, obs_summary, obs_filter, obs_order, obs_clock), "
+                             f"observations (obs_size, obs_summary, obs_filter, obs_order, obs_claims, obs_clock), "
                              f"got {'x'.join(map(str, observations.shape[-3:]))}")
         obs = {"obs": th.as_tensor(observations, dtype=th.float32, device=self.device),
                "action_mask": th.as_tensor(np.asarray(masks, dtype=np.float32), device=self.device)}
@@ -248,8 +248,8 @@ def _policy_fields(js, info: dict, params_class) -> tuple[Any, int, int]:
         raise ValueError(f"{js}: field 'obs_size' must be an odd integer >= 1, got {obs_size!r}")
     if isinstance(channels, bool) or not isinstance(channels, int) or not 3 <= channels <= MAX_OBSERVATION_CHANNELS:
         raise ValueError(f"{js}: field 'obs_channels' must be 3 (the paper's windows) to {MAX_OBSERVATION_CHANNELS} "
-                         f"(two more with "
-                         f"obs_summary, one more each with obs_filter, obs_order and obs_clock), got {channels!r}")
+                         f"(two more with obs_summary, one more each with obs_filter, obs_order, obs_claims and "
+                         f"obs_clock), got {channels!r}")
     return params, obs_size, channels
 
 

@@ -21,7 +21,8 @@ TRACKING_REWARDS = ("per_uav", "shared")
 EXPLORATION_REWARDS = ("difference", "refresh", "coverage")
 #: Fields that shape what a UAV observes: the only ones of a method's training variant that also
 #: apply when it is evaluated (its network is built for them); the world is the scenario's.
-OBSERVATION_FIELDS = ("obs_size", "obs_summary", "obs_clock", "belief_filter", "obs_filter", "obs_order")
+OBSERVATION_FIELDS = ("obs_size", "obs_summary", "obs_clock", "belief_filter", "obs_filter", "obs_order",
+                      "obs_claims")
 #: The beliefs a world can keep beside the paper's maps (``uav_marl.sim.belief.filter_step``).
 BELIEF_FILTERS = ("none", "local", "team")
 REAL_FIELDS = ("p_detect", "p_false_alarm", "sensing_radius", "comm_radius", "decay", "w_track", "w_explore",
@@ -93,6 +94,15 @@ class ScenarioConfig:
             exchanged maps with), is one a parameter-shared policy cannot imitate without knowing
             which of its neighbours decide before it; the channel shows where they are, not the
             cells they claim.
+        obs_claims: beyond the paper. Add the cells those UAVs have just claimed as a channel, after
+            the order's: the window of the next cells chosen this step by the lower-index UAVs this
+            UAV is linked with (1 at each; 0 for UAV 0 and without links), the within-step exchange
+            of intended cells that ``planner-filter``'s UAVs make. It depends on this step's
+            actions, so ``World.observations`` leaves it 0 and the one who decides fills it
+            (``World.claims_windows``): the rollout decodes a policy's UAVs in index order, one
+            forward pass per index (``uav_marl.sim.rollout.policy_actions``), and records a
+            heuristic teacher's own claims in its demonstrations. The vector envs do not decode in
+            order, so RL on it is refused: a policy reading it is trained by cloning.
     """
 
     width: int = 20
@@ -118,6 +128,7 @@ class ScenarioConfig:
     belief_filter: str = "none"
     obs_filter: bool = False
     obs_order: bool = False
+    obs_claims: bool = False
 
     def __post_init__(self) -> None:
         for name in ("width", "height", "n_uavs", "n_targets", "max_steps", "obs_size"):
@@ -174,7 +185,7 @@ class ScenarioConfig:
                               ("exploration_reward", EXPLORATION_REWARDS), ("belief_filter", BELIEF_FILTERS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ScenarioConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("obs_summary", "obs_clock", "obs_filter", "obs_order"):
+        for name in ("obs_summary", "obs_clock", "obs_filter", "obs_order", "obs_claims"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"ScenarioConfig.{name} must be true or false, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))

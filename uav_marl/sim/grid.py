@@ -20,13 +20,18 @@ N_ACTIONS = len(MOVES)
 
 
 #: The most window channels a UAV observes: every variant's channel on (``observation_channels``).
-MAX_OBSERVATION_CHANNELS = 3 + 2 + 1 + 1 + 1
+MAX_OBSERVATION_CHANNELS = 3 + 2 + 1 + 1 + 1 + 1
 
 
 def observation_channels(config: ScenarioConfig) -> int:
     """3 (the paper's windows of P, E / t, L), +2 with ``obs_summary``, +1 with ``obs_filter``, +1
-    with ``obs_order``, +1 with ``obs_clock`` (last)."""
-    return 3 + 2 * config.obs_summary + config.obs_filter + config.obs_order + config.obs_clock
+    with ``obs_order``, +1 with ``obs_claims``, +1 with ``obs_clock`` (last)."""
+    return claims_channel(config) + config.obs_claims + config.obs_clock
+
+
+def claims_channel(config: ScenarioConfig) -> int:
+    """The index of ``obs_claims``'s channel (the one after the order's; where it would be without it)."""
+    return 3 + 2 * config.obs_summary + config.obs_filter + config.obs_order
 
 
 def state_channels(config: ScenarioConfig) -> int:

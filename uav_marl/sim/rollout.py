@@ -40,7 +40,7 @@ import numpy as np
 
 from uav_marl.common.memory import copies_that_fit
 from uav_marl.sim.config import ScenarioConfig
-from uav_marl.sim.grid import check_team_actions, pairwise_distance
+from uav_marl.sim.grid import N_ACTIONS, check_team_actions, claims_channel, pairwise_distance
 from uav_marl.sim.world import World, WorldCopy
 
 ACTION_MODES = ("argmax", "sample", "spread")
@@ -69,11 +69,12 @@ def is_policy(predictor) -> bool:
 
 # ---------------------------------------------------------------------------------- action modes
 def select_actions(probs: np.ndarray, masks: np.ndarray, mode: str, rng: np.random.Generator | None = None,
-                   cells: np.ndarray | None = None) -> np.ndarray:
+                   cells: np.ndarray | None = None, rank: np.ndarray | None = None) -> np.ndarray:
     """Actions ``(n,)`` from probabilities ``(n, 9)`` and masks ``(n, 9)`` by ``mode``.
 
     Unavailable actions are never chosen (their probability is set to 0 first). ``sample`` draws
-    one uniform per UAV from ``rng``; ``spread`` needs the UAVs' ``cells (n, 2)``.
+    one uniform per UAV from ``rng``; ``spread`` needs the UAVs' ``cells (n, 2)``, or their
+    ``colocated_rank`` in the team when the rows are part of it.
     """
     p = np.where(masks.astype(bool), probs, 0.0)
     if mode == "argmax":
@@ -85,9 +86,9 @@ def select_actions(probs: np.ndarray, masks: np.ndarray, mode: str, rng: np.rand
         u = rng.random(len(p)) * cum[:, -1]
         return np.minimum((u[:, None] >= cum).sum(axis=1), p.shape[1] - 1)
     if mode == "spread":
-        if cells is None:
+        if cells is None and rank is None:
             raise ValueError("spread mode needs the UAVs' cells")
-        rank = colocated_rank(cells)
+        rank = colocated_rank(cells) if rank is None else rank
         key = np.where(masks.astype(bool), probs, -1.0)  # unavailable actions last, even below p = 0
         order = np.argsort(-key, axis=1, kind="stable")  # most probable first, ties to lower index
         available = masks.astype(bool).sum(axis=1)
@@ -101,7 +102,13 @@ def policy_actions(predictor, world: World, obs: np.ndarray, mode: str,
                    episode_start: np.ndarray | None = None):
     """A policy predictor's actions ``(B, n)`` for every copy of ``world`` (``obs``, its
     ``observations()``), picked by ``mode`` (``rngs``: one generator per copy, for ``sample``); also
-    the probabilities ``(B, n, 9)`` and the next recurrent state."""
+    the probabilities ``(B, n, 9)`` and the next recurrent state.
+
+    With ``obs_claims`` the UAVs decide in index order, one forward pass per index over every copy:
+    UAV ``i``'s claims channel is filled (in ``obs``, in place) from the actions just taken by the
+    UAVs before it, as ``planner-filter``'s UAVs yield to their earlier neighbours' claims."""
+    if world.config.obs_claims:
+        return _decode_in_order(predictor, world, obs, mode, rngs, state)
     b, n = world.masks.shape[:2]
     probs, state = predictor.action_probabilities(obs.reshape(-1, *obs.shape[2:]),
                                                   world.masks.reshape(-1, world.masks.shape[-1]), state, episode_start)
@@ -109,6 +116,27 @@ def policy_actions(predictor, world: World, obs: np.ndarray, mode: str,
     actions = np.stack([select_actions(probs[k], world.masks[k], mode, None if rngs is None else rngs[k],
                                        world.uav_positions[k]) for k in range(b)])
     return actions, probs, state
+
+
+def _decode_in_order(predictor, world: World, obs: np.ndarray, mode: str,
+                     rngs: Sequence[np.random.Generator] | None, state):
+    """``policy_actions`` for ``obs_claims``: UAV by UAV in index order (feed-forward policies)."""
+    if state is not None or getattr(predictor, "recurrent", False):
+        raise ValueError(f"obs_claims: {getattr(predictor, 'method', 'the policy')} is recurrent; the claims "
+                         "are decoded in index order for feed-forward policies only")
+    b, n = world.masks.shape[:2]
+    channel = claims_channel(world.config)
+    rank = np.stack([colocated_rank(world.uav_positions[k]) for k in range(b)])
+    actions = np.zeros((b, n), dtype=np.int64)  # "stay" until decided: row i reads only rows j < i
+    probs = np.zeros((b, n, N_ACTIONS))
+    for i in range(n):
+        if i:
+            obs[:, i, channel] = world.claims_windows(actions)[:, i]
+        probs[:, i], _ = predictor.action_probabilities(obs[:, i], world.masks[:, i], None, None)
+        for k in range(b):
+            actions[k, i] = select_actions(probs[k, i : i + 1], world.masks[k, i : i + 1], mode,
+                                           None if rngs is None else rngs[k], rank=rank[k, i : i + 1])[0]
+    return actions, probs, None
 
 
 def colocated_rank(cells: np.ndarray) -> np.ndarray:
@@ -277,6 +305,8 @@ def _batched_episodes(predictor, config: ScenarioConfig, seeds: list[int], metho
                 a, states[k] = p.predict(seen, state=states[k], episode_start=episode_start[k * n:(k + 1) * n],
                                          deterministic=True)
                 actions[k] = check_team_actions(a, n, f"{method}'s predict() output")
+            if config.obs_claims:  # the team's own claims, as its demonstrations record them
+                obs[:, :, claims_channel(config)] = world.claims_windows(actions)
         episode_start[:] = False
         if hooks.on_batch_step is not None:
             hooks.on_batch_step(world, obs, actions)

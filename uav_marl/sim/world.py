@@ -34,6 +34,7 @@ from uav_marl.sim.grid import (
     batched_distance,
     block_means,
     check_actions,
+    claims_channel,
     observation_channels,
     state_channels,
 )
@@ -320,18 +321,29 @@ class World:
             obs[:, :, 3 + 2 * c.obs_summary] = self.windows(self.filtered_probability())
         if c.obs_order:
             obs[:, :, 3 + 2 * c.obs_summary + c.obs_filter] = self.windows(self.earlier_linked_cells())
+        if c.obs_claims:  # filled by the one who decides (claims_windows), in index order
+            obs[:, :, claims_channel(c)] = 0.0
         if c.obs_clock:
             obs[:, :, -1] = self.clock()
         return obs
 
-    def earlier_linked_cells(self) -> np.ndarray:
+    def earlier_linked_cells(self, cells: np.ndarray | None = None) -> np.ndarray:
         """float32 ``(B, n, W, H)``: per UAV ``i``, 1 at the cells of the UAVs ``j < i`` it is linked
-        with this step (``obs_order``'s map; several UAVs in one cell still make 1)."""
+        with this step (``obs_order``'s map; several UAVs in one cell still make 1). ``cells`` ``(B, n,
+        2)``: other cells of the UAVs to mark (default: where they are)."""
+        cells = self.uav_positions if cells is None else cells
         maps = np.zeros((self.batch, self.config.n_uavs, *self.shape), dtype=np.float32)
         b, i, j = np.nonzero(np.tril(self.adjacency, k=-1))
-        cells = self.uav_positions[b, j]
-        maps[b, i, cells[:, 0], cells[:, 1]] = 1.0
+        marked = cells[b, j]
+        maps[b, i, marked[:, 0], marked[:, 1]] = 1.0
         return maps
+
+    def claims_windows(self, actions: np.ndarray) -> np.ndarray:
+        """float32 ``(B, n, L_o, L_o)``: ``obs_claims``'s channel for the team actions ``actions`` ``(B,
+        n)`` (available ones): per UAV ``i``, the window of the cells the UAVs ``j < i`` it is linked
+        with move to, so row ``i`` reads only the actions of the UAVs before it."""
+        claimed = self.uav_positions + MOVES[np.asarray(actions, dtype=np.int64)]
+        return self.windows(self.earlier_linked_cells(np.clip(claimed, 0, np.array(self.shape) - 1)))
 
     def _window_cells(self) -> tuple[np.ndarray, np.ndarray]:
         """Each UAV's window as flat indices into its own ``(B, n, W, H)`` maps, and whether each
