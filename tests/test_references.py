@@ -182,6 +182,10 @@ def test_experiment_ceiling_writes_its_tables_and_resumes(tmp_path, capsys):
     tables = (tmp_path / "c" / "tables.md").read_text()
     assert "| ref-bound | PRIVILEGED" in tables and "headroom closed" in tables
     assert "| planner-filter | filtered belief (local) | 2 |" in tables
+    from uav_marl.experiments.ceiling import what_it_reads
+
+    assert what_it_reads("mappo-bc-planner-claims") == "filtered belief (local), earlier neighbours' claims"
+    assert what_it_reads("mappo-bc-planner") == "filtered belief (local)"
     assert (tmp_path / "c" / "fig7" / "fig7.png").exists()
     capsys.readouterr()
     main(args)  # everything there: nothing runs again

@@ -50,7 +50,7 @@ def what_it_reads(method: str) -> str:
     belief = overrides.get("belief_filter", "none")
     if belief != "none" and (spec.defaults.get("belief") == "filter" or not spec.learned or
                              overrides.get("obs_filter")):
-        return f"filtered belief ({belief})"
+        return f"filtered belief ({belief})" + (", earlier neighbours' claims" if overrides.get("obs_claims") else "")
     return "the paper's maps" + (" (window)" if spec.learned else "")
 
 

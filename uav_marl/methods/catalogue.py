@@ -209,6 +209,11 @@ register("mappo-bc-planner-claims", variant_of="mappo-bc-planner", defaults={"bc
          overrides=CLAIMS_OBSERVATION,
          description="mappo-bc-planner reading the cells its lower-index linked neighbours have just claimed, "
                      "the UAVs deciding in index order (beyond the paper)")
+# Then the fitted-critic step (its branched worlds decode in index order too).
+register("mappo-fpi-planner-claims", variant_of="mappo-bc-planner-claims", defaults={"improve_episodes": 400},
+         cost=5.0,
+         description="mappo-bc-planner-claims, then one soft policy-iteration step on a critic fitted on "
+                     "branched worlds (beyond the paper)")
 # Then the fitted-critic step; a one-seed pilot of 80 labelled episodes: +0.005 exploration for -0.005
 # observation against its start; not shipped.
 register("mappo-fpi-planner-order", variant_of="mappo-dagger-planner-order", defaults={"improve_episodes": 400},
