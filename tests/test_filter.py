@@ -258,14 +258,18 @@ def test_a_policy_reading_the_claims_decides_in_index_order():
         assert np.array_equal(obs[:, :, channel], world.claims_windows(actions))  # filled from the team's actions
         steps.append(obs.copy())
 
-    for mode in ("argmax", "spread"):
+    for mode in ("argmax", "spread", "sample"):
         reader.seen.clear(), steps.clear()
-        run_episodes(reader, config, [11, 12], method="claim-reader", action_mode=mode, batch=2, on_batch_step=record)
+        rows = run_episodes(reader, config, [11, 12], method="claim-reader", action_mode=mode, batch=2,
+                            on_batch_step=record)
         assert len(reader.seen) == config.max_steps * config.n_uavs  # one forward pass per UAV index and step
         for t, obs in enumerate(steps):
             for i in range(config.n_uavs):  # what UAV i's pass read is its row of the filled channel
                 assert np.array_equal(reader.seen[t * config.n_uavs + i], obs[:, i])
         assert sum(obs[:, :, channel].sum() for obs in steps) > 0
+        alone = [run_episodes(reader, config, [seed], method="claim-reader", action_mode=mode, batch=1)[0]
+                 for seed in (11, 12)]  # an episode is the same alone and in a batch
+        assert [r["team_return"] for r in alone] == [r["team_return"] for r in rows]
     with pytest.raises(ValueError, match="recurrent"):
         reader.recurrent = True
         run_episodes(reader, config, [11], method="claim-reader", action_mode="argmax", batch=1)

@@ -187,14 +187,16 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
     params = {**TINY, "improve_episodes": 2} if improves else dict(TINY)
     if registry.get(algo).defaults.get("teacher"):  # a few demonstrations are enough to exercise the cloning
         params["bc_episodes"] = 16
-    spec = RunSpec(algo, "train", seed=1, timesteps=40, out=str(tmp_path), params=params,
+    # a method reading the claims decides in index order, which RL's vector envs do not: cloning only
+    steps = 0 if registry.get(algo).overrides.get("obs_claims") else 40
+    spec = RunSpec(algo, "train", seed=1, timesteps=steps, out=str(tmp_path), params=params,
                    eval_every=20, eval_episodes=1, final_eval_episodes=1, checkpoint_every=20,
                    overrides=dict(max_steps=10))
     final = train(spec, progress=False)
     run = spec.directory
     assert (run / "model.zip").exists() and (run / "run.json").exists()
     meta = json.loads((run / "run.json").read_text())
-    assert meta["timesteps_env"] == 40 and meta["timesteps_agent"] == 40 * 5
+    assert meta["timesteps_env"] == steps and meta["timesteps_agent"] == steps * 5
     assert meta["eval_modes"] == ["argmax", "sample", "spread"]
     assert meta["device"] == "cpu"  # the device the run trained on
     from uav_marl.learn.runs import STAGES
@@ -205,7 +207,7 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
     curve = pd.read_csv(run / "learning_curve.csv")
     evals = curve[curve.source == "eval"]
     assert set(evals.action_mode) == {"argmax", "sample", "spread"}
-    assert set(evals.env_steps) >= {0, 20, 40}
+    assert set(evals.env_steps) >= {0, 20, 40} - set(range(steps + 1, 41))
     assert set(final) == {"argmax", "sample", "spread"}
     assert all(0 <= m["observation_rate"] <= 1 for m in final.values())
     # The shipped format (weights + JSON, no pickles) loads and acts like the SB3 zip.

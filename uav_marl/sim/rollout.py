@@ -133,9 +133,12 @@ def _decode_in_order(predictor, world: World, obs: np.ndarray, mode: str,
         if i:
             obs[:, i, channel] = world.claims_windows(actions)[:, i]
         probs[:, i], _ = predictor.action_probabilities(obs[:, i], world.masks[:, i], None, None)
-        for k in range(b):
-            actions[k, i] = select_actions(probs[k, i : i + 1], world.masks[k, i : i + 1], mode,
-                                           None if rngs is None else rngs[k], rank=rank[k, i : i + 1])[0]
+        if mode == "sample":  # one draw per copy, from the copy's own generator
+            for k in range(b):
+                actions[k, i] = select_actions(probs[k, i : i + 1], world.masks[k, i : i + 1], mode,
+                                               None if rngs is None else rngs[k])[0]
+        else:  # row by row: UAV i of every copy at once
+            actions[:, i] = select_actions(probs[:, i], world.masks[:, i], mode, rank=rank[:, i])
     return actions, probs, None
 
 
