@@ -219,6 +219,9 @@ def test_claims_channel_marks_the_cells_the_earlier_linked_uavs_move_to():
     later = actions.copy()
     later[:, 4:] = 0  # UAV i reads only the actions of UAVs j < i
     assert np.array_equal(world.claims_windows(later)[:, :5], claims[:, :5])
+    # an unavailable (off-grid) move, where a UAV at the border has one, leaves it where it is, as in step()
+    blocked = np.where(world.masks.all(axis=-1), 0, np.argmin(world.masks, axis=-1))
+    assert blocked.any() and np.array_equal(world.claims_windows(blocked), world.claims_windows(0 * blocked))
     with pytest.raises(ValueError, match="obs_claims"):
         ScenarioConfig(obs_claims=2)
 

@@ -340,10 +340,12 @@ class World:
 
     def claims_windows(self, actions: np.ndarray) -> np.ndarray:
         """float32 ``(B, n, L_o, L_o)``: ``obs_claims``'s channel for the team actions ``actions`` ``(B,
-        n)`` (available ones): per UAV ``i``, the window of the cells the UAVs ``j < i`` it is linked
-        with move to, so row ``i`` reads only the actions of the UAVs before it."""
-        claimed = self.uav_positions + MOVES[np.asarray(actions, dtype=np.int64)]
-        return self.windows(self.earlier_linked_cells(np.clip(claimed, 0, np.array(self.shape) - 1)))
+        n)``: per UAV ``i``, the window of the cells the UAVs ``j < i`` it is linked with move to (an
+        unavailable action stays, as in ``step``), so row ``i`` reads only the actions of the UAVs
+        before it."""
+        actions = np.asarray(actions, dtype=np.int64)
+        allowed = np.take_along_axis(self.masks, actions[..., None], axis=-1).astype(bool)
+        return self.windows(self.earlier_linked_cells(self.uav_positions + MOVES[actions] * allowed))
 
     def _window_cells(self) -> tuple[np.ndarray, np.ndarray]:
         """Each UAV's window as flat indices into its own ``(B, n, W, H)`` maps, and whether each
