@@ -13,14 +13,12 @@ from __future__ import annotations
 import numpy as np
 
 from uav_marl.sim import world as _world
-from uav_marl.sim.grid import MOVES, disc_offsets
+from uav_marl.sim.grid import disc_offsets
 
 
 def claims_windows(self, actions):
     """``World.claims_windows`` with each claimed cell's sensing disc marked (off-grid cells dropped)."""
-    actions = np.asarray(actions, dtype=np.int64)
-    allowed = np.take_along_axis(self.masks, actions[..., None], axis=-1).astype(bool)
-    claimed = self.uav_positions + MOVES[actions] * allowed
+    claimed = self.claimed_cells(actions)
     w, h = self.shape
     maps = np.zeros((self.batch, self.config.n_uavs, w, h), dtype=np.float32)
     b, i, j = np.nonzero(np.tril(self.adjacency, k=-1))

@@ -45,11 +45,10 @@ def main() -> int:
     from uav_marl.common.threads import limit_threads
     from uav_marl.learn.imitation import Demonstrations, clone, collect_demonstrations, demo_seeds
     from uav_marl.learn.runs import RunSpec
-    from uav_marl.learn.train import build_model, check_train_params, make_training_env
+    from uav_marl.learn.train import build_model, check_train_params, make_training_env, run_policy_meta
     from uav_marl.methods import registry
     from uav_marl.policy.predictors import export_policy
     from uav_marl.sim.config import SCENARIOS
-    from uav_marl.sim.grid import observation_channels
 
     limit_threads(1)
     out = Path(a.out)
@@ -82,13 +81,10 @@ def main() -> int:
     stats = clone(model.policy, mixed, a.epochs, params.bc_batch_size, params.bc_learning_rate, seed=a.seed,
                   progress=True)
     venv.close()
-    method = registry.get(METHOD)
-    meta = {"method": METHOD, "algo": METHOD, "recurrent": method.recurrent, "centralised": method.centralised,
-            "obs_size": config.obs_size, "obs_channels": observation_channels(config),
-            "params": {**dataclasses.asdict(params), "bc_episodes": int(sum(counts)), "bc_epochs": a.epochs},
-            "scenario": "train", "overrides": {}, "seed": a.seed, "timesteps_env": 0,
-            "run": f"mixed-clone seed {a.seed}: {a.train_episodes} training-scenario and {a.point_episodes} "
-                   "per Fig. 7 point demonstrations", "final_eval": {}}
+    meta = run_policy_meta(spec, config,
+                           dataclasses.replace(params, bc_episodes=int(sum(counts)), bc_epochs=a.epochs), {})
+    meta["run"] = (f"mixed-clone seed {a.seed}: {a.train_episodes} training-scenario and {a.point_episodes} "
+                   "per Fig. 7 point demonstrations")
     export_policy(model.policy, out / "policy", meta)
     record = {"teacher": params.teacher, "settings": teacher, "demo_seconds": demo_seconds,
               "uav_episodes": int(len(order)), "clone": stats}

@@ -651,16 +651,20 @@ def _extend_run(folder: RunFolder, spec: RunSpec, params: TrainParams) -> None:
     print(f"{folder.name}: extending the run from {old} to {spec.timesteps} environment steps", file=sys.stderr)
 
 
+def run_policy_meta(spec: RunSpec, config: ScenarioConfig, params: TrainParams, final: dict) -> dict[str, Any]:
+    """What a run's shipped ``policy.json`` records (``export_policy``'s ``meta``)."""
+    method = registry.get(spec.algo)
+    return {"method": spec.algo, "algo": spec.algo, "recurrent": method.recurrent, "centralised": method.centralised,
+            "obs_size": config.obs_size, "obs_channels": observation_channels(config),
+            "params": dataclasses.asdict(params), "scenario": spec.scenario, "overrides": dict(spec.overrides),
+            "seed": spec.seed, "timesteps_env": spec.timesteps, "run": spec.directory.name, "final_eval": final}
+
+
 def export_run_policy(model, spec: RunSpec, config: ScenarioConfig, params: TrainParams, final: dict) -> Path:
     """The run's policy in the shipped format (``policy.pt`` + ``policy.json`` in the run folder)."""
     from uav_marl.policy.predictors import export_policy
 
-    method = registry.get(spec.algo)
-    meta = {"method": spec.algo, "algo": spec.algo, "recurrent": method.recurrent, "centralised": method.centralised,
-            "obs_size": config.obs_size, "obs_channels": observation_channels(config),
-            "params": dataclasses.asdict(params), "scenario": spec.scenario, "overrides": dict(spec.overrides),
-            "seed": spec.seed, "timesteps_env": spec.timesteps, "run": spec.directory.name, "final_eval": final}
-    pt, _ = export_policy(model.policy, spec.directory / "policy", meta)
+    pt, _ = export_policy(model.policy, spec.directory / "policy", run_policy_meta(spec, config, params, final))
     return pt
 
 

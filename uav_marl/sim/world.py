@@ -343,9 +343,14 @@ class World:
         n)``: per UAV ``i``, the window of the cells the UAVs ``j < i`` it is linked with move to (an
         unavailable action stays, as in ``step``), so row ``i`` reads only the actions of the UAVs
         before it."""
+        return self.windows(self.earlier_linked_cells(self.claimed_cells(actions)))
+
+    def claimed_cells(self, actions: np.ndarray) -> np.ndarray:
+        """int ``(B, n, 2)``: the cells the team actions ``actions`` ``(B, n)`` lead to (an unavailable
+        move stays, as in ``step``)."""
         actions = np.asarray(actions, dtype=np.int64)
         allowed = np.take_along_axis(self.masks, actions[..., None], axis=-1).astype(bool)
-        return self.windows(self.earlier_linked_cells(self.uav_positions + MOVES[actions] * allowed))
+        return self.uav_positions + MOVES[actions] * allowed
 
     def _window_cells(self) -> tuple[np.ndarray, np.ndarray]:
         """Each UAV's window as flat indices into its own ``(B, n, W, H)`` maps, and whether each
