@@ -43,6 +43,10 @@ class Controller:
 
     name: ClassVar[str] = "controller"
     Params: ClassVar[type] = NoParams
+    #: The UAVs decide in index order, each reading the moves that the earlier UAVs it is linked with
+    #: have just chosen (``planner-filter``, ``greedy``): ``act`` then takes ``given``, the moves those
+    #: UAVs made instead of its own choices (``predict_given``).
+    decides_in_order: ClassVar[bool] = False
 
     def __init__(self, params: dict[str, Any] | Any | None = None):
         if params is None or isinstance(params, dict):
@@ -66,10 +70,23 @@ class Controller:
     ) -> tuple[np.ndarray, Any]:
         if self.config is None or observation.config != self.config:
             self.reset(observation.config)
+        return self._answer(observation, deterministic), state
+
+    def predict_given(self, observation: TeamKnowledge, given: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """The team's actions where each UAV ``i`` decides after the UAVs ``j < i`` made the moves
+        ``given`` ``(n,)`` (a learner's, for a DAgger label under ``obs_claims``; an unavailable move
+        stays). A controller whose UAVs decide at once answers as ``predict``."""
+        if self.config is None or observation.config != self.config:
+            self.reset(observation.config)
+        given = check_team_actions(given, observation.n_uavs, f"{self.name}: the given moves")
+        return self._answer(observation, deterministic, given if self.decides_in_order else None)
+
+    def _answer(self, observation: TeamKnowledge, deterministic: bool, given: np.ndarray | None = None) -> np.ndarray:
         which = getattr(self.params, "belief", "paper")  # a controller that reads the filtered belief
         if which != "paper":
             observation = dataclasses.replace(observation, probability=observation.belief(which))
-        return self.safe_actions(self.act(observation, deterministic), observation.action_masks), state
+        acted = self.act(observation, deterministic) if given is None else self.act(observation, deterministic, given)
+        return self.safe_actions(acted, observation.action_masks)
 
     def safe_actions(self, actions, masks: np.ndarray) -> np.ndarray:
         """``act``'s answer checked (one whole number in 0..8 per UAV, else a ``ValueError`` naming
@@ -78,7 +95,8 @@ class Controller:
         ok = masks[np.arange(len(actions)), actions].astype(bool)
         return np.where(ok, actions, 0)
 
-    def act(self, knowledge: TeamKnowledge, deterministic: bool) -> np.ndarray:
+    def act(self, knowledge: TeamKnowledge, deterministic: bool, given: np.ndarray | None = None) -> np.ndarray:
+        """One action per UAV; ``given`` only where ``decides_in_order`` (``predict_given``)."""
         raise NotImplementedError
 
 

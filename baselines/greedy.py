@@ -51,8 +51,9 @@ def expected_information_gain(p: np.ndarray, p_detect: float, p_false_alarm: flo
 class GreedyController(Controller):
     name = "greedy"
     Params = GreedyParams
+    decides_in_order = True
 
-    def act(self, knowledge, deterministic):
+    def act(self, knowledge, deterministic, given=None):
         k, p, c = knowledge, self.params, knowledge.config
         n, rs = k.n_uavs, c.sensing_radius
         shape = (c.width, c.height)
@@ -84,5 +85,5 @@ class GreedyController(Controller):
                 score = score - p.w_overlap * unit * covered
             score = np.where(on_grid[i], score, -np.inf)
             actions[i] = int(np.argmax(score))
-            claims[i] = safe[i, actions[i]]
+            claims[i] = safe[i, actions[i] if given is None else given[i]]
         return actions

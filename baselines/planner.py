@@ -94,7 +94,7 @@ def disc_cover(cells: np.ndarray, radius: float, shape: tuple[int, int]) -> np.n
 
 def plan_moves(mass: np.ndarray, staleness: np.ndarray, own_cells: np.ndarray, masks: np.ndarray,
                shares: np.ndarray, fixed: list[np.ndarray], radius: float, params: PlannerParams,
-               rng: np.random.Generator, clock: float = 0.0) -> np.ndarray:
+               rng: np.random.Generator, clock: float = 0.0, given: np.ndarray | None = None) -> np.ndarray:
     """One action per UAV.
 
     Args:
@@ -105,6 +105,8 @@ def plan_moves(mass: np.ndarray, staleness: np.ndarray, own_cells: np.ndarray, m
         fixed: per UAV, the cells ``(M, 2)`` of UAVs it knows of but does not coordinate with (their
             discs are taken as covered where they are).
         clock: ``(t + 1) / T``, the share of the episode the move completes (``w_finish``).
+        given: ``(n,)`` the moves the UAVs made, claimed instead of the planner's own choices (so UAV
+            ``i``'s answer reads the given moves of the UAVs before it; ``Controller.predict_given``).
     """
     n, w, h = mass.shape
     area = float(len(disc_offsets(radius)))
@@ -127,7 +129,7 @@ def plan_moves(mass: np.ndarray, staleness: np.ndarray, own_cells: np.ndarray, m
         score = score + params.noise * rng.random(9)
         score = np.where(on_grid[i], score, -np.inf)
         actions[i] = int(np.argmax(score))
-        claims[i] = safe[actions[i]]
+        claims[i] = safe[actions[i] if given is None else given[i]]
     return actions
 
 
@@ -144,8 +146,9 @@ class PlannerController(Controller):
 
     name = "planner"
     Params = PlannerParams
+    decides_in_order = True
 
-    def act(self, knowledge: TeamKnowledge, deterministic: bool) -> np.ndarray:
+    def act(self, knowledge: TeamKnowledge, deterministic: bool, given: np.ndarray | None = None) -> np.ndarray:
         k, c = knowledge, knowledge.config
         mass = next_step_mass(k.probability, c.target_speed)  # the belief chosen (Controller.predict)
         staleness = (k.t + 1 - k.search_status) / float(k.t + 1)
@@ -157,4 +160,4 @@ class PlannerController(Controller):
             keep = ~(cells[:, None, :] == linked[None]).all(-1).any(-1) if len(linked) else np.ones(len(cells), bool)
             fixed.append(cells[keep])
         return plan_moves(mass, staleness, k.own_cells, k.action_masks, k.neighbours, fixed, c.sensing_radius,
-                          self.params, self.rng, clock=(k.t + 1) / c.max_steps)
+                          self.params, self.rng, clock=(k.t + 1) / c.max_steps, given=given)

@@ -292,7 +292,7 @@ def test_a_teachers_demonstrations_record_its_own_claims():
     assert demos.observations[:, :, :, channel].any()
 
 
-def test_claims_channel_in_the_pettingzoo_env_and_rl_refused(tmp_path):
+def test_claims_channel_in_the_pettingzoo_env_and_recurrent_training_refused(tmp_path):
     from pettingzoo.test import parallel_api_test
 
     from uav_marl.common.errors import UsageError
@@ -304,7 +304,93 @@ def test_claims_channel_in_the_pettingzoo_env_and_rl_refused(tmp_path):
     parallel_api_test(env, num_cycles=25)
     obs, _ = env.reset(seed=3)
     assert obs["uav_1"].shape == (6, 11, 11) and not obs["uav_1"][4].any()
-    spec = RunSpec("mappo", "train", seed=0, timesteps=32, out=str(tmp_path), overrides=CLAIMS)
-    with pytest.raises(UsageError, match="obs_claims.*cloning only"):
+    spec = RunSpec("rmappo", "train", seed=0, timesteps=32, out=str(tmp_path), overrides=CLAIMS)
+    with pytest.raises(UsageError, match="obs_claims.*feed-forward"):
         train(spec, progress=False)
     assert not any(tmp_path.iterdir())
+
+
+def _claims_model(teacher=None, algo="mappo"):
+    from uav_marl.envs.vec_env import make_vec_env
+    from uav_marl.learn.train import build_model
+    from uav_marl.methods import registry
+
+    config = get_scenario("train").replace(n_uavs=6, max_steps=12, **CLAIMS)
+    params = registry.get(algo).make_params(dict(n_envs=2, n_steps=16, batch_size=32, n_epochs=1, channels=4,
+                                                 hidden=8, features_dim=16))
+    venv = make_vec_env(config, 2, include_state=True, teacher=teacher)
+    venv.seed(4)
+    return config, build_model(algo, venv, params, seed=4)
+
+
+def _collect(model):
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from uav_marl.learn.callbacks import ClaimsCallback
+
+    _, callback = model._setup_learn(10**6, CallbackList([ClaimsCallback()]))
+    callback.on_training_start(locals(), globals())
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
+    return model.rollout_buffer
+
+
+def test_ppo_keeps_the_claims_its_policy_read_as_it_decoded_in_order():
+    import torch
+
+    config, model = _claims_model()
+    buffer = _collect(model)
+    channel = claims_channel(config)
+    obs = {k: torch.as_tensor(v.reshape(-1, *v.shape[2:])) for k, v in buffer.observations.items()}
+    assert obs["obs"][:, channel].sum() > 0 and not obs["obs"][0 :: config.n_uavs, channel].any()  # UAV 0: none
+    actions = torch.as_tensor(buffer.actions.reshape(-1))
+    _, log_prob, _ = model.policy.evaluate_actions(obs, actions)  # PPO's update reads what each UAV read
+    assert np.allclose(log_prob.detach().numpy(), buffer.log_probs.reshape(-1), atol=1e-5)
+    blank = dict(obs, obs=obs["obs"].clone())
+    blank["obs"][:, channel] = 0  # without its claims the UAVs' choices would have other probabilities
+    _, other, _ = model.policy.evaluate_actions(blank, actions)
+    assert not np.allclose(other.detach().numpy(), buffer.log_probs.reshape(-1), atol=1e-5)
+    # SB3's predict decodes in order too: UAV 0 of each team reads no claims, the rows agree with forward
+    with torch.no_grad():
+        first = {k: v[: 2 * config.n_uavs] for k, v in obs.items()}
+        first["obs"] = first["obs"].clone()
+        first["obs"][:, channel] = 0
+        greedy, _, _ = model.policy(first, deterministic=True)
+        assert torch.equal(model.policy._predict(first, deterministic=True), greedy)
+
+
+def test_the_env_lookup_gives_the_worlds_claims_and_the_teacher_answers_the_learners_moves():
+    from uav_marl.envs.vec_env import CLAIMS_KEY, TrainingEnv, fill_claims
+    from uav_marl.methods import registry
+
+    config = get_scenario("train").replace(n_uavs=8, max_steps=30, **CLAIMS)
+    env = TrainingEnv(config, include_state=True, teacher="planner-filter")
+    obs, _ = env.reset(seed=9)
+    rng = np.random.default_rng(2)
+    channel, differs, agree = claims_channel(config), 0, 0.0
+    planner = registry.get("planner-filter").make_predictor()
+    for t in range(20):
+        stacked = {k: np.stack([obs[a][k] for a in env.possible_agents]) for k in obs[env.possible_agents[0]]}
+        assert not stacked["obs"][:, channel].any() and stacked[CLAIMS_KEY].shape == (8, 8, 9)
+        actions = np.array([rng.choice(np.flatnonzero(m)) for m in stacked["action_mask"]])
+        world = env.env.world.parent
+        expected = world.claims_windows(actions[None])[0]
+        knowledge = env.env.knowledge()
+        planner.reset(config, seed=t)
+        own = planner.predict(knowledge, deterministic=True)[0]
+        planner.reset(config, seed=t)
+        assert np.array_equal(planner.predict_given(knowledge, own), own)  # its own moves given: its own answer
+        planner.reset(config, seed=t)
+        answer = planner.predict_given(knowledge, actions)
+        assert answer[0] == own[0]  # UAV 0 reads no earlier moves
+        differs += int((answer != own).any())
+        obs, _, _, _, infos = env.step(dict(zip(env.possible_agents, actions.tolist())))
+        fill_claims(stacked, actions, [infos[a] for a in env.possible_agents])
+        assert np.array_equal(stacked["obs"][:, channel], expected)
+        # the env's labels are the teacher's answer to the learner's moves (its own generator breaks ties)
+        agree += (stacked["teacher_action"][:, 0] == answer).mean() / 20
+    assert differs > 0 and agree > 0.95
+    aco = registry.get("aco").make_predictor()  # UAVs that decide at once: the given moves change nothing
+    aco.reset(config, seed=1)
+    alone = aco.predict(knowledge, deterministic=True)[0]
+    aco.reset(config, seed=1)
+    assert np.array_equal(aco.predict_given(knowledge, actions), alone)

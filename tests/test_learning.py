@@ -187,8 +187,7 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
     params = {**TINY, "improve_episodes": 2} if improves else dict(TINY)
     if registry.get(algo).defaults.get("teacher"):  # a few demonstrations are enough to exercise the cloning
         params["bc_episodes"] = 16
-    # a method reading the claims decides in index order, which RL's vector envs do not: cloning only
-    steps = 0 if registry.get(algo).overrides.get("obs_claims") else 40
+    steps = 40
     spec = RunSpec(algo, "train", seed=1, timesteps=steps, out=str(tmp_path), params=params,
                    eval_every=20, eval_episodes=1, final_eval_episodes=1, checkpoint_every=20,
                    overrides=dict(max_steps=10))

@@ -217,6 +217,13 @@ class UavSearchTrackEnv(ParallelEnv):
         """All agents' states at once, ``(n_uavs, 4, W, H)`` (``(n_uavs, W, H, 4)`` channels last)."""
         return self._to_layout(self.world.agent_states())
 
+    def claim_index(self) -> np.ndarray:
+        """int64 ``(n_uavs, n_uavs, 9)``: ``obs_claims``'s lookup table this step (``World.claim_index``):
+        with ``grid.scatter_claims`` and the team's actions, the channel each UAV reads when the
+        UAVs decide in index order (the env itself leaves the channel 0)."""
+        self._require_reset("claim_index")
+        return self.world.parent.claim_index()[self.world.index]
+
     # ------------------------------------------------------------------ ground truth (read-only)
     @property
     def uav_positions(self) -> np.ndarray:

@@ -36,7 +36,12 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from uav_marl.envs.search_track import UavSearchTrackEnv
 from uav_marl.sim.config import ScenarioConfig
-from uav_marl.sim.grid import N_ACTIONS, observation_channels, state_channels
+from uav_marl.sim.grid import N_ACTIONS, claims_channel, observation_channels, scatter_claims, state_channels
+
+#: With ``obs_claims``, each slot's ``obs_claims`` lookup table (``claims_lookup``): the policy fills
+#: the claims channel from it as it decodes the team in index order (``uav_marl.policy.networks``),
+#: and ``fill_claims`` fills the observation the rollout buffer keeps.
+CLAIMS_KEY = "claims_index"
 
 
 def training_observation_space(config: ScenarioConfig, include_state: bool = False,
@@ -51,7 +56,17 @@ def training_observation_space(config: ScenarioConfig, include_state: bool = Fal
         parts["state"] = spaces.Box(0.0, 1.0, (state_channels(c) + 1, c.width, c.height), dtype=np.float32)
     if teacher:
         parts["teacher_action"] = spaces.Box(0.0, N_ACTIONS - 1, (1,), dtype=np.float32)
+    if c.obs_claims:
+        size = observation_channels(c) * c.obs_size * c.obs_size
+        parts[CLAIMS_KEY] = spaces.Box(-1.0, size - 1.0, (c.n_uavs, N_ACTIONS), dtype=np.float32)
     return spaces.Dict(parts)
+
+
+def claims_lookup(config: ScenarioConfig, index: np.ndarray) -> np.ndarray:
+    """``World.claim_index`` (``(..., n, 9)``, flat indices in a UAV's window) as indices into its
+    flattened observation ``(C, L_o, L_o)``: the ``CLAIMS_KEY`` entry of each slot's observation."""
+    size = config.obs_size * config.obs_size
+    return np.where(index < 0, -1, index + claims_channel(config) * size).astype(np.float32)
 
 
 class TrainingEnv(ParallelEnv):
@@ -88,12 +103,14 @@ class TrainingEnv(ParallelEnv):
 
     def _dict_obs(self, obs: dict, infos: dict) -> dict:
         states = self.env.agent_states() if self.include_state else None
+        claims = claims_lookup(self.config, self.env.claim_index()) if self.config.obs_claims else None
         labels = None
         if self._teacher is not None:
-            if self.env.agents:
+            if self.env.agents and not self.config.obs_claims:
                 labels, _ = self._teacher.predict(self.env.knowledge(), deterministic=True)
                 labels = np.asarray(labels, dtype=np.float32)
-            else:  # the terminal observation: never acted on, so never labelled
+            else:  # the terminal observation: never acted on, so never labelled; with obs_claims the
+                # label is the teacher's answer to the learner's earlier moves, given at the step (step)
                 labels = np.zeros(self.config.n_uavs, dtype=np.float32)
         out = {}
         for i, agent in enumerate(self.possible_agents):
@@ -102,6 +119,8 @@ class TrainingEnv(ParallelEnv):
                 o["state"] = states[i]
             if labels is not None:
                 o["teacher_action"] = labels[i : i + 1]
+            if claims is not None:
+                o[CLAIMS_KEY] = claims[i]
             out[agent] = o
         return out
 
@@ -138,7 +157,16 @@ class TrainingEnv(ParallelEnv):
         self._restart = state
 
     def step(self, actions):
+        labels = None
+        if self._teacher is not None and self.config.obs_claims:
+            # The teacher's action for UAV i after the UAVs j < i made the learner's moves (DAgger's label
+            # where the UAVs decide in index order); fill_claims writes it into the observation kept.
+            team = np.array([actions.get(agent, 0) for agent in self.possible_agents], dtype=np.int64)
+            labels = self._teacher.predict_given(self.env.knowledge(), team)
         obs, rewards, terms, truncs, infos = self.env.step(actions)
+        if labels is not None:
+            for i, agent in enumerate(self.possible_agents):
+                infos[agent]["teacher_label"] = float(labels[i])
         self._returns += np.fromiter(rewards.values(), dtype=np.float64, count=len(rewards))
         if not self.env.agents:  # the episode ended: what the learner just collected, per slot
             m = self.env.metrics()
@@ -152,6 +180,24 @@ class TrainingEnv(ParallelEnv):
 
     def metrics(self):
         return self.env.metrics()
+
+
+def fill_claims(obs: dict[str, np.ndarray], actions: np.ndarray, infos: Sequence[dict] = ()) -> None:
+    """Fill, in place, the claims channel of the slots' observations ``obs`` (one row per slot, the
+    copies' UAVs in index order, as ``make_vec_env`` lays them out) from the slots' actions
+    ``actions``, through ``obs[CLAIMS_KEY]``; with ``infos`` (the step's) and a ``teacher_action``
+    entry, the teacher's labels given those moves too (``TrainingEnv.step``). What the policy read
+    as it decoded the team in index order, so the rollout buffer keeps it."""
+    index = np.asarray(obs[CLAIMS_KEY], dtype=np.int64)
+    slots, n = index.shape[:2]
+    if slots % n:
+        raise ValueError(f"fill_claims: {slots} slots are not whole teams of {n} UAVs")
+    team = np.repeat(np.asarray(actions, dtype=np.int64).reshape(slots // n, n), n, axis=0)
+    window = obs["obs"]
+    marks = scatter_claims(index, team, int(np.prod(window.shape[1:]))).reshape(window.shape)
+    np.maximum(window, marks, out=window)
+    if "teacher_action" in obs and infos:
+        obs["teacher_action"][:, 0] = [info["teacher_label"] for info in infos]
 
 
 def make_vec_env(config: ScenarioConfig, n_copies: int, include_state: bool = False,

@@ -1,5 +1,6 @@
 """The training run's SB3 callbacks (composed with ``CallbackList`` in ``uav_marl.learn.train.train``):
-progress bar and NaN guard, the rollout learning curve, the periodic evaluation, checkpoints."""
+progress bar and NaN guard, the rollout learning curve, the periodic evaluation, checkpoints, and
+the claims channel of the observations kept (``obs_claims``)."""
 
 from __future__ import annotations
 
@@ -158,3 +159,16 @@ class CheckpointCallback(_EnvStepCallback):
         self.next_ckpt = (self.env_steps // self.spec.checkpoint_every + 1) * self.spec.checkpoint_every
         save_checkpoint(self.model, self.spec.directory / "checkpoints", self.env_steps,
                         keep=self.spec.keep_checkpoints, envs=envs)
+
+
+class ClaimsCallback(BaseCallback):
+    """``obs_claims`` in PPO's rollouts: the policy fills each UAV's claims channel as it decodes the
+    team in index order (``uav_marl.policy.networks``); after each step this fills the same channel
+    (and, with a teacher, the teacher's labels given the learner's earlier moves) in the observation
+    that SB3 adds to the rollout buffer next (``model._last_obs``), with ``vec_env.fill_claims``."""
+
+    def _on_step(self) -> bool:
+        from uav_marl.envs.vec_env import fill_claims
+
+        fill_claims(self.model._last_obs, self.locals["actions"], self.locals["infos"])
+        return True

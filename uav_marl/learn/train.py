@@ -284,10 +284,9 @@ def train(spec: RunSpec, command_line: str | None = None, resume: bool = False, 
         raise UsageError(f"{spec.algo}: 0 environment steps means imitation only, which needs a teacher "
                          "(--teacher HEURISTIC)")
     config = spec.config()
-    if config.obs_claims and spec.timesteps > 0:
-        raise UsageError(f"{spec.algo}: obs_claims is filled as the UAVs decide in index order, which the vector "
-                         f"envs of RL and DAgger do not do; train it by cloning only (0 environment steps), "
-                         f"got {spec.timesteps}")
+    if config.obs_claims and registry.get(spec.algo).recurrent:
+        raise UsageError(f"{spec.algo}: obs_claims is filled as the UAVs decide in index order, one pass per UAV, "
+                         "which needs a feed-forward policy; choose a method without an LSTM")
     run_dir = spec.directory
     busy = f"{run_dir} is being trained by another process; wait for it, or choose another --out or --seed"
     with FileLock(run_dir.with_name(f".{run_dir.name}.lock"), busy, error=UsageError):
@@ -432,10 +431,12 @@ class _Run:
         (where a longer one would resume); a callback that stopped it raises ``TrainingStopped``."""
         from stable_baselines3.common.callbacks import CallbackList
 
-        from uav_marl.learn.callbacks import CheckpointCallback, RolloutCurveCallback, episode_starts
+        from uav_marl.learn.callbacks import CheckpointCallback, ClaimsCallback, RolloutCurveCallback, episode_starts
 
         spec, model, n_uavs = self.spec, self.model, self.n_uavs
-        callback = CallbackList([self.progress_callback, RolloutCurveCallback(spec, self.config, self.folder.curve),
+        claims = [ClaimsCallback()] if self.config.obs_claims else []  # the kept observations' claims, first
+        callback = CallbackList([*claims, self.progress_callback,
+                                 RolloutCurveCallback(spec, self.config, self.folder.curve),
                                  self.evaluation, CheckpointCallback(spec, self.config, self.start_steps),
                                  *safeguards(self.params, n_uavs), *self.callbacks])
         remaining = max(self.target - self.start_steps, 0) * n_uavs

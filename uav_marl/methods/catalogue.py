@@ -203,12 +203,21 @@ register("mappo-dagger-planner-order", variant_of="mappo-dagger-planner",
 # The claims themselves observed (``obs_claims``): the UAVs decide in index order, each reading the cells
 # its earlier linked neighbours have just chosen, the within-step exchange planner-filter's UAVs make
 # (the rollout decodes one UAV index at a time; the demonstrations hold the teacher's own claims).
-# Cloning only: the vector envs of DAgger and PPO do not decode in order (issue 35).
+# The vector envs decode in order too (the policy's forward; ``vec_env.fill_claims`` fills the kept
+# observations), so DAgger and PPO run on this observation.
 CLAIMS_OBSERVATION = {**FILTER_OBSERVATION, "obs_claims": True}
 register("mappo-bc-planner-claims", variant_of="mappo-bc-planner", defaults={"bc_episodes": 640, "bc_epochs": 16},
          overrides=CLAIMS_OBSERVATION,
          description="mappo-bc-planner reading the cells its lower-index linked neighbours have just claimed, "
                      "the UAVs deciding in index order (beyond the paper)")
+# Then DAgger: the learner's UAVs decide in index order and planner-filter labels each UAV's state given
+# the moves the learner's earlier UAVs made (``Controller.predict_given``); only the distillation moves
+# the actor.
+register("mappo-dagger-planner-claims", variant_of="mappo-bc-planner-claims",
+         defaults={**DAGGER, "bc_episodes": 640, "bc_epochs": 16}, timesteps=100_000, cost=2.0,
+         sampler="tuning.samplers:sample_dagger_params",
+         description="mappo-bc-planner-claims, then DAgger on planner-filter's answers to the learner's own "
+                     "moves, the UAVs deciding in index order (beyond the paper)")
 # Then the fitted-critic step (its branched worlds decode in index order too).
 register("mappo-fpi-planner-claims", variant_of="mappo-bc-planner-claims", defaults={"improve_episodes": 400},
          cost=5.0,

@@ -21,12 +21,15 @@ from __future__ import annotations
 import contextlib
 from typing import Any
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from sb3_contrib.common.recurrent.policies import RecurrentMultiInputActorCriticPolicy
 from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
+
+from uav_marl.envs.vec_env import CLAIMS_KEY
 
 MASKED_LOGIT = -1e8
 
@@ -198,8 +201,47 @@ class _MaskedLogits:
             self._action_mask = outer
 
     def forward(self, obs, *args, **kwargs):
+        if CLAIMS_KEY in obs:
+            return self._decode_in_order(obs, *args, **kwargs)
         with self._masking(obs):
             return super().forward(obs, *args, **kwargs)
+
+    def _predict(self, observation, deterministic: bool = False):
+        if CLAIMS_KEY in observation:
+            return self._decode_in_order(observation, deterministic)[0]
+        return super()._predict(observation, deterministic)
+
+    def _decode_in_order(self, obs, deterministic: bool = False):
+        """``forward`` with ``obs_claims`` (``obs`` holds ``CLAIMS_KEY``; SB3's rollouts and ``predict``):
+        the UAVs of each team decide in index order, one pass per UAV index over every team, each
+        reading in its claims channel the moves the UAVs before it have just made (the slots are
+        the teams' UAVs in index order, as ``make_vec_env`` lays them out). ``fill_claims`` writes
+        the same channel into the observations the rollout buffer keeps, so PPO's update reads what
+        each UAV read here."""
+        if isinstance(self, RecurrentMultiInputActorCriticPolicy):
+            raise ValueError("obs_claims: the claims are decoded in index order for feed-forward policies only")
+        from uav_marl.sim.grid import scatter_claims
+
+        index = obs[CLAIMS_KEY].cpu().numpy().astype(np.int64)
+        slots, n = index.shape[:2]
+        if slots % n:
+            raise ValueError(f"obs_claims: {slots} slots are not whole teams of {n} UAVs")
+        window = obs["obs"]
+        team = np.zeros((slots // n, n), dtype=np.int64)  # "stay" until decided: UAV i reads only j < i
+        actions = th.zeros(slots, dtype=th.long, device=window.device)
+        values = th.zeros((slots, 1), dtype=window.dtype, device=window.device)
+        log_prob = th.zeros(slots, dtype=window.dtype, device=window.device)
+        for i in range(n):
+            rows = slice(i, slots, n)
+            part = {key: value[rows] for key, value in obs.items() if key != CLAIMS_KEY}
+            if i:
+                marks = scatter_claims(index[rows], team, int(np.prod(window.shape[1:])))
+                part["obs"] = th.maximum(part["obs"], th.as_tensor(marks, device=window.device).view_as(part["obs"]))
+            with self._masking(part):
+                a, v, lp = super().forward(part, deterministic)
+            actions[rows], values[rows], log_prob[rows] = a.reshape(-1), v, lp
+            team[:, i] = a.reshape(-1).cpu().numpy()
+        return actions, values, log_prob
 
     def evaluate_actions(self, obs, *args, **kwargs):
         with self._masking(obs):

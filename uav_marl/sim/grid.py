@@ -34,6 +34,20 @@ def claims_channel(config: ScenarioConfig) -> int:
     return 3 + 2 * config.obs_summary + config.obs_filter + config.obs_order
 
 
+def scatter_claims(index: np.ndarray, actions: np.ndarray, size: int) -> np.ndarray:
+    """float32 ``(..., size)``: ``obs_claims``'s marks from its lookup table ``index`` ``(..., n, 9)``
+    (``World.claim_index``: per UAV ``j`` and action, a flat index into the marked array, -1 for
+    none) and the team's actions ``actions`` ``(..., n)``: 1 at every index the actions look up.
+    The one computation of the channel: the world's rollouts, the vector envs' policies (which
+    decode in index order) and their rollout buffers all read it."""
+    index = np.asarray(index, dtype=np.int64)
+    actions = np.broadcast_to(np.asarray(actions, dtype=np.int64)[..., None], (*index.shape[:-1], 1))
+    flat = np.take_along_axis(index, actions, axis=-1)[..., 0]  # (..., n)
+    out = np.zeros((*flat.shape[:-1], size + 1), dtype=np.float32)  # the last entry takes the -1s
+    np.put_along_axis(out, np.where(flat < 0, size, flat), 1.0, axis=-1)
+    return out[..., :size]
+
+
 def state_channels(config: ScenarioConfig) -> int:
     """Channels of the global state: true targets, ``F / t``, all UAV cells (+ the clock with
     ``obs_clock``); the agent-specific state adds the UAV's own cell."""

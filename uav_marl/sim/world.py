@@ -36,6 +36,7 @@ from uav_marl.sim.grid import (
     check_actions,
     claims_channel,
     observation_channels,
+    scatter_claims,
     state_channels,
 )
 from uav_marl.sim.views import COPY_ARRAYS, STATE_ARRAYS, TeamKnowledge, WorldCopy  # noqa: F401  (TeamKnowledge: plugins import it here)
@@ -343,7 +344,22 @@ class World:
         n)``: per UAV ``i``, the window of the cells the UAVs ``j < i`` it is linked with move to (an
         unavailable action stays, as in ``step``), so row ``i`` reads only the actions of the UAVs
         before it."""
-        return self.windows(self.earlier_linked_cells(self.claimed_cells(actions)))
+        size = self.config.obs_size
+        marks = scatter_claims(self.claim_index(), np.asarray(actions)[:, None, :], size * size)
+        return marks.reshape(self.batch, self.config.n_uavs, size, size)
+
+    def claim_index(self) -> np.ndarray:
+        """int64 ``(B, n, n, 9)``: ``obs_claims``'s lookup table (``grid.scatter_claims``): ``[b, i, j,
+        a]`` is the flat index (row-major) in UAV ``i``'s ``L_o x L_o`` window of the cell UAV ``j``
+        moves to with action ``a`` (an unavailable move stays), for the UAVs ``j < i`` linked with
+        ``i``; -1 for the other UAVs and for cells outside ``i``'s window. The vector envs hand it
+        to the policy beside the window, so a policy fills the channel as it decodes."""
+        size, half = self.config.obs_size, self.config.obs_size // 2
+        moved = self.uav_positions[:, :, None, :] + MOVES[None, None] * self.masks[..., None]  # (B, j, 9, 2)
+        rel = moved[:, None] - self.uav_positions[:, :, None, None, :] + half  # (B, i, j, 9, 2)
+        inside = ((rel >= 0) & (rel < size)).all(axis=-1)
+        earlier = np.tril(self.adjacency, k=-1)[..., None]  # (B, i, j, 1)
+        return np.where(inside & earlier, rel[..., 0] * size + rel[..., 1], -1)
 
     def claimed_cells(self, actions: np.ndarray) -> np.ndarray:
         """int ``(B, n, 2)``: the cells the team actions ``actions`` ``(B, n)`` lead to (an unavailable
