@@ -218,6 +218,15 @@ register("mappo-dagger-planner-claims", variant_of="mappo-bc-planner-claims",
          sampler="tuning.samplers:sample_dagger_params",
          description="mappo-bc-planner-claims, then DAgger on planner-filter's answers to the learner's own "
                      "moves, the UAVs deciding in index order (beyond the paper)")
+# Then PPO: mappo-dagger-kick-aco-clock's on the finite-horizon task (this observation has the clock): the
+# exploration rate's own increments paid at w_explore 100, the distillation to planner-filter falling to
+# a floor of 0.5.
+register("mappo-dagger-kick-planner-claims", variant_of="mappo-dagger-planner-claims",
+         defaults={**DAGGER_KICK, "bc_episodes": 640, "bc_epochs": 16},
+         overrides={"exploration_reward": "coverage", "w_explore": 100.0}, timesteps=300_000, cost=4.0,
+         sampler="tuning.samplers:sample_kick_params",
+         description="mappo-dagger-planner-claims, then PPO with a distillation floor on the finite-horizon task "
+                     "(beyond the paper)")
 # Then the fitted-critic step (its branched worlds decode in index order too).
 register("mappo-fpi-planner-claims", variant_of="mappo-bc-planner-claims", defaults={"improve_episodes": 400},
          cost=5.0,

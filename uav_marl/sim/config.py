@@ -101,8 +101,11 @@ class ScenarioConfig:
             actions, so ``World.observations`` leaves it 0 and the one who decides fills it
             (``World.claims_windows``): the rollout decodes a policy's UAVs in index order, one
             forward pass per index (``uav_marl.sim.rollout.policy_actions``), and records a
-            heuristic teacher's own claims in its demonstrations. The vector envs do not decode in
-            order, so RL on it is refused: a policy reading it is trained by cloning.
+            heuristic teacher's own claims in its demonstrations. The training vector envs hand each
+            slot the channel's lookup table (``World.claim_index``): the SB3 policy decodes each
+            team in index order and the rollout buffer keeps the filled channel
+            (``uav_marl.envs.vec_env.fill_claims``), so PPO and DAgger run on it (feed-forward
+            policies only).
     """
 
     width: int = 20
