@@ -342,6 +342,12 @@ def test_ppo_keeps_the_claims_its_policy_read_as_it_decoded_in_order():
     channel = claims_channel(config)
     obs = {k: torch.as_tensor(v.reshape(-1, *v.shape[2:])) for k, v in buffer.observations.items()}
     assert obs["obs"][:, channel].sum() > 0 and not obs["obs"][0 :: config.n_uavs, channel].any()  # UAV 0: none
+    from uav_marl.envs.vec_env import CLAIMS_KEY
+
+    index = obs[CLAIMS_KEY].numpy()  # slot s is UAV s % n of its team: its table reads only UAVs j < s % n
+    for i in range(config.n_uavs):
+        assert (index[i :: config.n_uavs, i:] == -1).all()
+    assert (index[:, :, :] >= 0).any()
     actions = torch.as_tensor(buffer.actions.reshape(-1))
     _, log_prob, _ = model.policy.evaluate_actions(obs, actions)  # PPO's update reads what each UAV read
     assert np.allclose(log_prob.detach().numpy(), buffer.log_probs.reshape(-1), atol=1e-5)
@@ -394,3 +400,35 @@ def test_the_env_lookup_gives_the_worlds_claims_and_the_teacher_answers_the_lear
     alone = aco.predict(knowledge, deterministic=True)[0]
     aco.reset(config, seed=1)
     assert np.array_equal(aco.predict_given(knowledge, actions), alone)
+
+
+@pytest.mark.parametrize("layout", [{}, {"channels_last": True, "mask_in_observation": True}])
+def test_the_aec_form_fills_the_claims_as_the_agents_act_in_turn(layout):
+    from pettingzoo.test import api_test
+
+    import uav_marl
+    from uav_marl.sim.rollout import run_episodes
+
+    config = get_scenario("train").replace(n_uavs=6, max_steps=15, **CLAIMS)
+    api_test(uav_marl.env(config, **layout), num_cycles=20)
+    channel = claims_channel(config)
+    reader = _ClaimReader(channel)
+    aec = uav_marl.env(config, **layout)
+    aec.reset(seed=31)
+    marked = 0
+    for _agent in aec.agent_iter():
+        obs, _, term, trunc, info = aec.last()
+        if term or trunc:
+            aec.step(None)
+            continue
+        window = obs["observation"] if layout else obs
+        window = np.moveaxis(window, -1, 0) if layout else window
+        marked += window[channel].sum()
+        probs, _ = reader.action_probabilities(window[None], info["action_mask"][None])
+        aec.step(int(np.argmax(probs[0])))
+    metrics = aec.unwrapped.metrics()
+    # the same reader decoded in order by the harness, on the same episode: the same rates
+    row = run_episodes(reader, config, [31], method="claim-reader", action_mode="argmax", batch=1)[0]
+    assert marked > 0
+    assert (metrics["observation_rate"], metrics["exploration_rate"]) == (row["observation_rate"],
+                                                                          row["exploration_rate"])

@@ -19,11 +19,19 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from uav_marl.sim.belief import probability_from_log_odds
 from uav_marl.sim.config import ScenarioConfig, make_config
-from uav_marl.sim.grid import N_ACTIONS, check_team_actions, observation_channels, state_channels
+from uav_marl.sim.grid import (
+    N_ACTIONS,
+    check_team_actions,
+    claims_channel,
+    observation_channels,
+    scatter_claims,
+    state_channels,
+)
 from uav_marl.sim.world import TeamKnowledge, World, first_episode_entropy
 
 RENDER_MODES = ("human", "rgb_array")
@@ -299,16 +307,48 @@ def parallel_env(config: ScenarioConfig | str | None = None, render_mode: str | 
     return UavSearchTrackEnv(config, render_mode=render_mode, **overrides)
 
 
-def raw_env(config: ScenarioConfig | str | None = None, render_mode: str | None = None, **overrides):
-    """The AEC form without PettingZoo's order-enforcing wrapper (PettingZoo's ``raw_env``)."""
-    from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+class ClaimsAecWrapper(parallel_to_aec_wrapper):
+    """PettingZoo's AEC conversion with ``obs_claims``'s channel filled (what ``env`` and ``raw_env``
+    build when the channel is on): the agents act in index order, so ``observe(agent)`` marks the
+    cells that the lower-index agents linked with it chose earlier in this cycle (an agent yet to act
+    claims nothing; an unavailable move stays). The route for libraries that train on AEC envs;
+    the parallel form leaves the channel 0."""
 
-    return parallel_to_aec_wrapper(parallel_env(config, render_mode=render_mode, **overrides))
+    def observe(self, agent):
+        obs = super().observe(agent)
+        par = self.env
+        if not par.agents or agent not in par.agents:
+            return obs
+        order = par.possible_agents
+        turn = order.index(self.agent_selection)  # the agents before it have acted this cycle
+        index = par.claim_index()[order.index(agent)].copy()  # (n, 9)
+        index[turn:] = -1
+        team = np.array([self._actions[a] if j < turn else 0 for j, a in enumerate(order)], dtype=np.int64)
+        size = par.config.obs_size
+        marks = scatter_claims(index, team, size * size).reshape(size, size)
+        window = (obs["observation"] if par.mask_in_observation else obs).copy()
+        channel = claims_channel(par.config)
+        if par.channels_last:
+            window[..., channel] = marks
+        else:
+            window[channel] = marks
+        return {**obs, "observation": window} if par.mask_in_observation else window
+
+
+def raw_env(config: ScenarioConfig | str | None = None, render_mode: str | None = None, **overrides):
+    """The AEC form without PettingZoo's order-enforcing wrapper (PettingZoo's ``raw_env``);
+    ``ClaimsAecWrapper`` with ``obs_claims``."""
+    par = parallel_env(config, render_mode=render_mode, **overrides)
+    return ClaimsAecWrapper(par) if par.config.obs_claims else parallel_to_aec_wrapper(par)
 
 
 def env(config: ScenarioConfig | str | None = None, render_mode: str | None = None, **overrides):
-    """The AEC form of ``parallel_env`` (PettingZoo's ``parallel_to_aec``, order enforced)."""
-    return parallel_to_aec(parallel_env(config, render_mode=render_mode, **overrides))
+    """The AEC form of ``parallel_env`` (PettingZoo's ``parallel_to_aec``, order enforced; with
+    ``obs_claims``, over ``ClaimsAecWrapper``)."""
+    par = parallel_env(config, render_mode=render_mode, **overrides)
+    if par.config.obs_claims:
+        return OrderEnforcingWrapper(ClaimsAecWrapper(par))
+    return parallel_to_aec(par)
 
 
 class _CallableModule(types.ModuleType):
