@@ -390,7 +390,7 @@ def test_the_env_lookup_gives_the_worlds_claims_and_the_teacher_answers_the_lear
         assert answer[0] == own[0]  # UAV 0 reads no earlier moves
         differs += int((answer != own).any())
         obs, _, _, _, infos = env.step(dict(zip(env.possible_agents, actions.tolist())))
-        fill_claims(stacked, actions, [infos[a] for a in env.possible_agents])
+        fill_claims(stacked, actions, np.array([infos[a]["teacher_label"] for a in env.possible_agents]))
         assert np.array_equal(stacked["obs"][:, channel], expected)
         # the env's labels are the teacher's answer to the learner's moves (its own generator breaks ties)
         agree += (stacked["teacher_action"][:, 0] == answer).mean() / 20
@@ -432,3 +432,11 @@ def test_the_aec_form_fills_the_claims_as_the_agents_act_in_turn(layout):
     assert marked > 0
     assert (metrics["observation_rate"], metrics["exploration_rate"]) == (row["observation_rate"],
                                                                           row["exploration_rate"])
+
+
+def test_dagger_on_the_claims_keeps_the_teachers_answers_in_the_buffer():
+    config, model = _claims_model(teacher="planner-filter", algo="mappo-dagger-planner-claims")
+    buffer = _collect(model)
+    labels = buffer.observations["teacher_action"].reshape(-1).astype(int)
+    masks = buffer.observations["action_mask"].reshape(-1, 9)
+    assert len(set(labels)) > 3 and masks[np.arange(len(labels)), labels].all()  # labelled, and allowed moves

@@ -36,12 +36,14 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from uav_marl.envs.search_track import UavSearchTrackEnv
 from uav_marl.sim.config import ScenarioConfig
-from uav_marl.sim.grid import N_ACTIONS, claims_channel, observation_channels, scatter_claims, state_channels
-
-#: With ``obs_claims``, each slot's ``obs_claims`` lookup table (``claims_lookup``): the policy fills
-#: the claims channel from it as it decodes the team in index order (``uav_marl.policy.networks``),
-#: and ``fill_claims`` fills the observation the rollout buffer keeps.
-CLAIMS_KEY = "claims_index"
+from uav_marl.sim.grid import (
+    CLAIMS_KEY,
+    N_ACTIONS,
+    claims_channel,
+    observation_channels,
+    scatter_claims,
+    state_channels,
+)
 
 
 def training_observation_space(config: ScenarioConfig, include_state: bool = False,
@@ -182,12 +184,12 @@ class TrainingEnv(ParallelEnv):
         return self.env.metrics()
 
 
-def fill_claims(obs: dict[str, np.ndarray], actions: np.ndarray, infos: Sequence[dict] = ()) -> None:
-    """Fill, in place, the claims channel of the slots' observations ``obs`` (one row per slot, the
-    copies' UAVs in index order, as ``make_vec_env`` lays them out) from the slots' actions
-    ``actions``, through ``obs[CLAIMS_KEY]``; with ``infos`` (the step's) and a ``teacher_action``
-    entry, the teacher's labels given those moves too (``TrainingEnv.step``). What the policy read
-    as it decoded the team in index order, so the rollout buffer keeps it."""
+def fill_claims(obs: dict[str, np.ndarray], actions: np.ndarray, labels: np.ndarray | None = None) -> None:
+    """Fill, in place, the claims channel of the slots' observations ``obs`` (one row per slot, each
+    step's slots the copies' UAVs in index order, as ``make_vec_env`` lays them out) from the slots'
+    actions ``actions``, through ``obs[CLAIMS_KEY]``: what the policy read as it decoded each team in
+    index order. With ``labels`` (one per row: the infos' ``teacher_label``, ``TrainingEnv.step``),
+    the teacher's answers to those moves go into ``obs["teacher_action"]``."""
     index = np.asarray(obs[CLAIMS_KEY], dtype=np.int64)
     slots, n = index.shape[:2]
     if slots % n:
@@ -196,8 +198,8 @@ def fill_claims(obs: dict[str, np.ndarray], actions: np.ndarray, infos: Sequence
     window = obs["obs"]
     marks = scatter_claims(index, team, int(np.prod(window.shape[1:]))).reshape(window.shape)
     np.maximum(window, marks, out=window)
-    if "teacher_action" in obs and infos:
-        obs["teacher_action"][:, 0] = [info["teacher_label"] for info in infos]
+    if labels is not None:
+        obs["teacher_action"][:, 0] = labels
 
 
 def make_vec_env(config: ScenarioConfig, n_copies: int, include_state: bool = False,

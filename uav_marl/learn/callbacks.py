@@ -8,6 +8,7 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from uav_marl.learn.runs import (
@@ -163,12 +164,25 @@ class CheckpointCallback(_EnvStepCallback):
 
 class ClaimsCallback(BaseCallback):
     """``obs_claims`` in PPO's rollouts: the policy fills each UAV's claims channel as it decodes the
-    team in index order (``uav_marl.policy.networks``); after each step this fills the same channel
-    (and, with a teacher, the teacher's labels given the learner's earlier moves) in the observation
-    that SB3 adds to the rollout buffer next (``model._last_obs``), with ``vec_env.fill_claims``."""
+    team in index order (``uav_marl.policy.networks``); at the end of each rollout, before any other
+    callback or the update reads it, this fills the same channel in the rollout buffer's
+    observations from the actions taken (``vec_env.fill_claims``), and, where the env labels, puts in
+    the teacher's answers to the learner's moves (the steps' ``teacher_label`` infos)."""
+
+    def _on_rollout_start(self) -> None:
+        self.labels: list[list[float]] = []
 
     def _on_step(self) -> bool:
+        infos = self.locals["infos"]
+        if infos and "teacher_label" in infos[0]:
+            self.labels.append([info["teacher_label"] for info in infos])
+        return True
+
+    def _on_rollout_end(self) -> None:
         from uav_marl.envs.vec_env import fill_claims
 
-        fill_claims(self.model._last_obs, self.locals["actions"], self.locals["infos"])
-        return True
+        buffer = self.model.rollout_buffer
+        steps = buffer.buffer_size if buffer.full else buffer.pos
+        obs = {key: value[:steps].reshape(-1, *value.shape[2:]) for key, value in buffer.observations.items()}
+        labels = np.asarray(self.labels, dtype=np.float32).reshape(-1) if self.labels else None
+        fill_claims(obs, buffer.actions[:steps].reshape(-1), labels)

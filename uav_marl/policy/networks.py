@@ -29,7 +29,7 @@ from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from uav_marl.envs.vec_env import CLAIMS_KEY
+from uav_marl.sim.grid import CLAIMS_KEY, scatter_claims
 
 MASKED_LOGIT = -1e8
 
@@ -220,8 +220,6 @@ class _MaskedLogits:
         each UAV read here."""
         if isinstance(self, RecurrentMultiInputActorCriticPolicy):
             raise ValueError("obs_claims: the claims are decoded in index order for feed-forward policies only")
-        from uav_marl.sim.grid import scatter_claims
-
         index = obs[CLAIMS_KEY].cpu().numpy().astype(np.int64)
         slots, n = index.shape[:2]
         if slots % n:

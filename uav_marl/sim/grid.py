@@ -34,6 +34,12 @@ def claims_channel(config: ScenarioConfig) -> int:
     return 3 + 2 * config.obs_summary + config.obs_filter + config.obs_order
 
 
+#: With ``obs_claims``, the key of each training slot's lookup table (``uav_marl.envs.vec_env.claims_lookup``):
+#: the policy fills the claims channel from it as it decodes the team in index order
+#: (``uav_marl.policy.networks``), and ``vec_env.fill_claims`` fills the observation the rollout buffer keeps.
+CLAIMS_KEY = "claims_index"
+
+
 def scatter_claims(index: np.ndarray, actions: np.ndarray, size: int) -> np.ndarray:
     """float32 ``(..., size)``: ``obs_claims``'s marks from its lookup table ``index`` ``(..., n, 9)``
     (``World.claim_index``: per UAV ``j`` and action, a flat index into the marked array, -1 for
