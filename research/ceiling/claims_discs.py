@@ -4,7 +4,9 @@
 --seed S --out OUT`` (and the same environment for ``uav-marl evaluate --model OUT/.../policy.json``)
 replaces ``World.claims_windows`` for that process: UAV ``i``'s channel marks every cell within
 ``R_s`` of a cell an earlier linked UAV has just claimed (the discs the teacher takes off its maps),
-so a claim just outside the 11x11 window still shows the part of its disc inside it. Loaded as a
+so a claim just outside the 11x11 window still shows the part of its disc inside it. For cloning
+only: the training vector envs fill the channel from ``World.claim_index`` (cells), which this does
+not replace, so DAgger or PPO under it would read discs in evaluation and cells in training. Loaded as a
 plugin it registers nothing; run as a script it only answers ``--help``. The rows and records are in
 ``results/ceiling/pilots/claims-discs/`` (``results/ceiling/README.md``).
 """
