@@ -344,19 +344,22 @@ class World:
         n)``: per UAV ``i``, the window of the cells the UAVs ``j < i`` it is linked with move to (an
         unavailable action stays, as in ``step``), so row ``i`` reads only the actions of the UAVs
         before it."""
-        size = self.config.obs_size
-        marks = scatter_claims(self.claim_index(), np.asarray(actions)[:, None, :], size * size)
-        return marks.reshape(self.batch, self.config.n_uavs, size, size)
+        size, b, n = self.config.obs_size, self.batch, self.config.n_uavs
+        chosen = self.claim_index(self.claimed_cells(actions)[:, :, None, :])  # the table of the chosen moves only
+        return scatter_claims(chosen, np.zeros((b, n, n), dtype=np.int64), size * size).reshape(b, n, size, size)
 
-    def claim_index(self) -> np.ndarray:
+    def claim_index(self, cells: np.ndarray | None = None) -> np.ndarray:
         """int64 ``(B, n, n, 9)``: ``obs_claims``'s lookup table (``grid.scatter_claims``): ``[b, i, j,
         a]`` is the flat index (row-major) in UAV ``i``'s ``L_o x L_o`` window of the cell UAV ``j``
         moves to with action ``a`` (an unavailable move stays), for the UAVs ``j < i`` linked with
         ``i``; -1 for the other UAVs and for cells outside ``i``'s window. The vector envs hand it
-        to the policy beside the window, so a policy fills the channel as it decodes."""
+        to the policy beside the window, so a policy fills the channel as it decodes. ``cells``
+        ``(B, n, K, 2)``: other candidate cells per UAV ``j`` (default: where its 9 moves lead), giving
+        ``(B, n, n, K)``."""
         size, half = self.config.obs_size, self.config.obs_size // 2
-        moved = self.uav_positions[:, :, None, :] + MOVES[None, None] * self.masks[..., None]  # (B, j, 9, 2)
-        rel = moved[:, None] - self.uav_positions[:, :, None, None, :] + half  # (B, i, j, 9, 2)
+        if cells is None:
+            cells = self.uav_positions[:, :, None, :] + MOVES[None, None] * self.masks[..., None]  # (B, j, 9, 2)
+        rel = cells[:, None] - self.uav_positions[:, :, None, None, :] + half  # (B, i, j, K, 2)
         inside = ((rel >= 0) & (rel < size)).all(axis=-1)
         earlier = np.tril(self.adjacency, k=-1)[..., None]  # (B, i, j, 1)
         return np.where(inside & earlier, rel[..., 0] * size + rel[..., 1], -1)
