@@ -22,7 +22,11 @@ floats), for a centralised critic ``state`` (the agent-specific global state ``(
 channel of each with ``obs_clock``) and,
 when a run distils a teacher (``uav_marl.learn.imitation``), ``teacher_action``: the action the teacher
 heuristic would take in this state, from the same team knowledge, so the rollout buffer keeps it
-beside the observation (as it keeps the mask). The policies never read it.
+beside the observation (as it keeps the mask). The policies never read it. With ``obs_claims``,
+``claims_index`` (``CLAIMS_KEY``, ``claims_lookup``): the lookup table from which the policy fills
+each UAV's claims channel as it decodes the team in index order, and ``fill_claims`` the kept
+observations; the teacher's label is then its answer to the learner's earlier moves, given at the
+step (``info["teacher_label"]``).
 """
 
 from __future__ import annotations
