@@ -9,7 +9,8 @@ method's (``results/ceiling/pilots/kick-claims/pilot_params.json``: the critic r
 with the actor frozen, no DAgger phase, the distillation to ``planner-filter`` falling from 1 to its
 floor of 0.5 at 10^5 steps), for ``--timesteps`` env steps; only ``w_explore`` (a ``ScenarioConfig``
 field, which ``uav-marl train`` takes from the registry) differs. The registered weight, 100, traded
-exploration for observation (``results/ceiling/README.md``); this asks where the trade turns.
+exploration for observation (``results/ceiling/README.md``); this asks where the trade turns, and
+(``--distill-floor``) whether the distillation's relaxing is what lets it happen.
 """
 from __future__ import annotations
 
@@ -33,12 +34,17 @@ def main() -> None:
     parser.add_argument("--out", required=True, help="folder of run folders")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timesteps", type=int, default=200_000)
+    parser.add_argument("--distill-floor", type=float, default=None,
+                        help="the distillation weight's floor (default: the registered 0.5; 1 keeps it at 1)")
     parser.add_argument("--resume", action="store_true")
     args = parser.parse_args()
     if not args.w_explore >= 0:
         parser.error(f"--w-explore must be >= 0, got {args.w_explore}")
     params = json.loads(PILOT_PARAMS.read_text())[METHOD]
     out = Path(args.out) / f"w_explore_{args.w_explore:g}"
+    if args.distill_floor is not None:
+        params["distill_floor"] = args.distill_floor
+        out = out.with_name(f"{out.name}_floor_{args.distill_floor:g}")
     spec = RunSpec(METHOD, "train", seed=args.seed, timesteps=args.timesteps, out=str(out), params=params,
                    overrides={"w_explore": args.w_explore}, init_from=args.init_from)
     train(spec, command_line=shlex.join([sys.executable, *sys.argv]), resume=args.resume)
