@@ -9,7 +9,7 @@ same network reading one channel fewer). Each row: the training scenario or a Fi
 timed in turn, ``--repeats`` interleaved rounds, the best of each (the machine may be shared).
 Printed: seconds per episode (all copies in one batch) and the ratio A / B.
 
-Then PPO's training loop (``--ppo``, on by default): SB3's ``learn`` for ``--rollouts`` rollouts of
+Then PPO's training loop (skipped with ``--no-ppo``): SB3's ``learn`` for ``--rollouts`` rollouts of
 ``mappo-dagger-planner-claims``'s network and PPO settings on 8 env copies, ``planner-filter``
 labelling every step as in DAgger (A: ``obs_claims``, the
 policy decoding each team in index order and ``ClaimsCallback`` filling the kept observations; B:

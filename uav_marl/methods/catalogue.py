@@ -212,7 +212,8 @@ register("mappo-bc-planner-claims", variant_of="mappo-bc-planner", defaults={"bc
                      "the UAVs deciding in index order (beyond the paper)")
 # Then DAgger: the learner's UAVs decide in index order and planner-filter labels each UAV's state given
 # the moves the learner's earlier UAVs made (``Controller.predict_given``); only the distillation moves
-# the actor.
+# the actor. Three pilot runs (``results/ceiling/README.md``): 0.737 / 0.947, +0.003 / -0.001 against the
+# shipped clones; not shipped.
 register("mappo-dagger-planner-claims", variant_of="mappo-bc-planner-claims",
          defaults={**DAGGER, "bc_episodes": 640, "bc_epochs": 16}, timesteps=100_000, cost=2.0,
          sampler="tuning.samplers:sample_dagger_params",
@@ -220,7 +221,9 @@ register("mappo-dagger-planner-claims", variant_of="mappo-bc-planner-claims",
                      "moves, the UAVs deciding in index order (beyond the paper)")
 # Then PPO: mappo-dagger-kick-aco-clock's on the finite-horizon task (this observation has the clock): the
 # exploration rate's own increments paid at w_explore 100, the distillation to planner-filter falling to
-# a floor of 0.5.
+# a floor of 0.5. A pilot from DAgger's seed 0 (2x10^5 steps, also at w_explore 300 and 1000 and with the
+# distillation held at 1; ``results/ceiling/README.md``) traded exploration for observation every time:
+# about +0.007 / -0.007 against its start; not shipped.
 register("mappo-dagger-kick-planner-claims", variant_of="mappo-dagger-planner-claims",
          defaults={**DAGGER_KICK, "bc_episodes": 640, "bc_epochs": 16},
          overrides={"exploration_reward": "coverage", "w_explore": 100.0}, timesteps=300_000, cost=4.0,
