@@ -6,7 +6,7 @@ from scipy import ndimage
 
 from uav_marl.sim import belief
 from uav_marl.sim.config import ScenarioConfig, get_scenario
-from uav_marl.sim.grid import MAX_OBSERVATION_CHANNELS, MOVES, claims_channel, observation_channels
+from uav_marl.sim.grid import MAX_OBSERVATION_CHANNELS, MOVES, block_means, claims_channel, observation_channels
 from uav_marl.sim.world import World
 
 
@@ -123,6 +123,9 @@ def test_filter_observation_channel_and_knowledge():
     obs = world.observations()
     assert obs.shape[2] == 7  # P, E/t, L, two summaries, the filter, the clock (last)
     assert np.allclose(obs[:, :, 5], world.windows(world.filtered_probability()))
+    # the summary averages the same filtered belief beyond the window, not the paper's P
+    assert np.allclose(obs[:, :, 3], block_means(world.filtered_probability(), config.obs_size))
+    assert not np.allclose(obs[:, :, 3], block_means(world.probability(), config.obs_size))
     assert np.all(obs[:, :, -1] == world.clock())
     k = world.knowledge(0)
     assert np.allclose(k.filtered, world.filtered_probability()[0])

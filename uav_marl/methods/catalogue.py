@@ -235,6 +235,23 @@ register("mappo-fpi-planner-claims", variant_of="mappo-bc-planner-claims", defau
          cost=5.0,
          description="mappo-bc-planner-claims, then one soft policy-iteration step on a critic fitted on "
                      "branched worlds (beyond the paper)")
+# The same three with the coarse summary beyond the window (``obs_summary``: block means of the UAV's
+# whole filtered belief and E / t), which the policy and the fitted critic (a copy of its extractor)
+# read: on the paper's maps a critic reading it tripled the fitted-critic step's exploration gain
+# (README, "A critic of each UAV's own action"). Pilots (``results/ceiling/README.md``); not shipped.
+SUMMARY_OBSERVATION = {**CLAIMS_OBSERVATION, "obs_summary": True}
+register("mappo-dagger-planner-claims-summary", variant_of="mappo-dagger-planner-claims",
+         overrides=SUMMARY_OBSERVATION,
+         description="mappo-dagger-planner-claims also reading the coarse summary of its filtered belief and "
+                     "search status beyond the window (beyond the paper)")
+register("mappo-dagger-kick-planner-claims-summary", variant_of="mappo-dagger-kick-planner-claims",
+         overrides=SUMMARY_OBSERVATION,
+         description="mappo-dagger-kick-planner-claims also reading the coarse summary beyond the window "
+                     "(beyond the paper)")
+register("mappo-fpi-planner-claims-summary", variant_of="mappo-dagger-planner-claims-summary",
+         defaults={"improve_episodes": 400}, cost=5.0,
+         description="mappo-dagger-planner-claims-summary, then one soft policy-iteration step on a critic "
+                     "fitted on branched worlds, reading the summary too (beyond the paper)")
 # Then the fitted-critic step; a one-seed pilot of 80 labelled episodes: +0.005 exploration for -0.005
 # observation against its start; not shipped.
 register("mappo-fpi-planner-order", variant_of="mappo-dagger-planner-order", defaults={"improve_episodes": 400},

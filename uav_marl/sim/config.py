@@ -72,7 +72,9 @@ class ScenarioConfig:
             team earns ``w2 L_x L_y / |S|`` times the final exploration rate).
         obs_summary: beyond the paper. Add two channels to the observation: the UAV's whole fused
             ``P`` and ``E / t`` maps averaged over an ``obs_size x obs_size`` partition of the grid (a
-            coarse map of where to search that keeps its size on every grid).
+            coarse map of where to search that keeps its size on every grid). With ``obs_filter`` the
+            first is the UAV's filtered belief instead of ``P``: the summary reads the belief that the
+            window's filter channel reads.
         obs_clock: beyond the paper. Add the clock ``t / T`` as a last, constant channel of the
             observation and of the critic's global state. The paper's metrics are taken over a fixed
             horizon (the exploration rate (9) at its last step), which a policy without the clock

@@ -306,8 +306,8 @@ class World:
     # ------------------------------------------------------------------ views
     def observations(self) -> np.ndarray:
         """float32 ``(B, n, C, L_o, L_o)``: windows of ``P``, ``E / max(t, 1)`` and ``L`` (and with
-        ``obs_summary`` block means of the whole ``P`` and ``E / t``, then the variants' channels in
-        ``grid.observation_channels``'s order)."""
+        ``obs_summary`` block means of the whole ``P`` (the filtered belief with ``obs_filter``) and
+        ``E / t``, then the variants' channels in ``grid.observation_channels``'s order)."""
         c = self.config
         index, inside = self._window_cells()
         obs = np.empty((self.batch, c.n_uavs, observation_channels(c), c.obs_size, c.obs_size), dtype=np.float32)
@@ -315,8 +315,8 @@ class World:
         obs[:, :, 0] = np.where(inside, 1.0 / (1.0 + np.exp(q)), 0.0)
         obs[:, :, 1] = np.where(inside, self.search_status.reshape(-1)[index] / float(max(self.t, 1)), 1.0)
         obs[:, :, 2] = np.where(inside, self.uav_locations.reshape(-1)[index], 0.0)
-        if c.obs_summary:
-            obs[:, :, 3] = block_means(self.probability(), c.obs_size)
+        if c.obs_summary:  # the belief the window's filter channel reads, where there is one
+            obs[:, :, 3] = block_means(self.filtered_probability() if c.obs_filter else self.probability(), c.obs_size)
             obs[:, :, 4] = block_means(self.search_status / float(max(self.t, 1)), c.obs_size)
         if c.obs_filter:
             obs[:, :, 3 + 2 * c.obs_summary] = self.windows(self.filtered_probability())
