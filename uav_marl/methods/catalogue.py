@@ -238,7 +238,10 @@ register("mappo-fpi-planner-claims", variant_of="mappo-bc-planner-claims", defau
 # The same three with the coarse summary beyond the window (``obs_summary``: block means of the UAV's
 # whole filtered belief and E / t), which the policy and the fitted critic (a copy of its extractor)
 # read: on the paper's maps a critic reading it tripled the fitted-critic step's exploration gain
-# (README, "A critic of each UAV's own action"). Pilots (``results/ceiling/README.md``); not shipped.
+# (README, "A critic of each UAV's own action"). Pilots (``results/ceiling/README.md``), not shipped:
+# imitation does not use it (two DAgger seeds, 0.737 / 0.946); the fitted-critic step then buys +0.005
+# exploration at both (0.734 / 0.951 against planner-filter's 0.737 / 0.949); PPO at w_explore 100 trades
+# observation for exploration (-0.006 / +0.005), the other way round from PPO without the summary.
 SUMMARY_OBSERVATION = {**CLAIMS_OBSERVATION, "obs_summary": True}
 register("mappo-dagger-planner-claims-summary", variant_of="mappo-dagger-planner-claims",
          overrides=SUMMARY_OBSERVATION,
