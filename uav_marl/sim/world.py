@@ -315,11 +315,12 @@ class World:
         obs[:, :, 0] = np.where(inside, 1.0 / (1.0 + np.exp(q)), 0.0)
         obs[:, :, 1] = np.where(inside, self.search_status.reshape(-1)[index] / float(max(self.t, 1)), 1.0)
         obs[:, :, 2] = np.where(inside, self.uav_locations.reshape(-1)[index], 0.0)
+        filtered = self.filtered_probability() if c.obs_filter else None  # once, for the window and the summary
         if c.obs_summary:  # the belief the window's filter channel reads, where there is one
-            obs[:, :, 3] = block_means(self.filtered_probability() if c.obs_filter else self.probability(), c.obs_size)
+            obs[:, :, 3] = block_means(self.probability() if filtered is None else filtered, c.obs_size)
             obs[:, :, 4] = block_means(self.search_status / float(max(self.t, 1)), c.obs_size)
         if c.obs_filter:
-            obs[:, :, 3 + 2 * c.obs_summary] = self.windows(self.filtered_probability())
+            obs[:, :, 3 + 2 * c.obs_summary] = self.windows(filtered)
         if c.obs_order:
             obs[:, :, 3 + 2 * c.obs_summary + c.obs_filter] = self.windows(self.earlier_linked_cells())
         if c.obs_claims:  # filled by the one who decides (claims_windows), in index order
