@@ -16,6 +16,8 @@ from uav_marl.learn.imitation import (
     collect_demonstrations,
     demo_seeds,
     distill_weight,
+    mixed_demonstrations,
+    point_configs,
 )
 from uav_marl.learn.train import RunSpec, TrainParams, build_model, make_training_env, train
 from uav_marl.methods import registry
@@ -47,6 +49,37 @@ def test_demonstrations_replay_the_teacher_and_match_its_rows():
             assert demos.masks[e, t][np.arange(3), demos.actions[e, t]].all()  # the teacher acts legally
             env.step_team(demos.actions[e, t])
         assert env.metrics()["observation_rate"] == rows[e]["observation_rate"]
+
+
+def test_mixed_demonstrations_hold_each_settings_uav_episodes_once_in_a_seeded_order(tmp_path):
+    other = SMALL.replace(width=8, n_uavs=2)
+    settings, seeds = [("small", SMALL), ("other", other)], [3, 4, 5, 6]
+    mixed, record = mixed_demonstrations("acmommt", settings, [2, 1], seeds, shuffle_seed=7)
+    assert mixed.actions.shape == (2 * 3 + 1 * 2, SMALL.max_steps, 1) and len(mixed) == 8
+    assert record["small"]["seeds"] == [3, 4] and record["other"]["seeds"] == [5, 5]
+    parts = [collect_demonstrations("acmommt", SMALL, [3, 4]), collect_demonstrations("acmommt", other, [5])]
+    assert record["other"]["observation_rate"] == parts[1].summary()["observation_rate"]
+    # UAV episode (e, i) of the concatenation sits where the seeded permutation puts it.
+    concat = np.concatenate([np.swapaxes(p.observations, 1, 2).reshape(-1, SMALL.max_steps, 1, 3, 7, 7)
+                             for p in parts])
+    place = np.argsort(np.random.default_rng(7).permutation(8))
+    np.testing.assert_array_equal(mixed.observations[place], concat)
+    np.testing.assert_array_equal(mixed.actions[place[6], :, 0], parts[1].actions[0, :, 0])
+    assert place.tolist() != list(range(8))  # the settings are mixed, so the held-out tenth holds both
+    on_disk, _ = mixed_demonstrations("acmommt", settings, [2, 1], seeds, shuffle_seed=7, folder=tmp_path / "d")
+    np.testing.assert_array_equal(on_disk.observations, mixed.observations)
+    assert sorted(p.name for p in (tmp_path / "d").iterdir()) == ["actions.npy", "masks.npy", "observations.npy"]
+    with pytest.raises(ValueError, match="episode length"):
+        mixed_demonstrations("acmommt", [("small", SMALL), ("long", SMALL.replace(max_steps=13))], [1, 1],
+                             seeds, shuffle_seed=0)
+
+
+def test_point_configs_are_fig7s_points_observed_as_the_run():
+    run = ScenarioConfig(belief_filter="local", obs_filter=True, obs_clock=True)
+    points = point_configs(run)
+    assert [name for name, _ in points][:5] == ["20x20/4", "20x20/6", "20x20/8", "20x20/10", "30x30/4"]
+    assert len(points) == 12 and points[-1][1].width == 40 and points[-1][1].n_uavs == 10
+    assert all(c.obs_filter and c.obs_clock and c.belief_filter == "local" for _, c in points)
 
 
 def test_demo_seeds_are_disjoint_from_evaluation_seeds():
@@ -248,6 +281,23 @@ def test_imitation_only_run_and_extension(tmp_path, capsys):
     assert list(evals.env_steps) == [0, 16, 32, 48, 64]  # continued from the final checkpoint at 32
 
 
+def test_an_imitation_run_clones_the_points_demonstrations_too(tmp_path, monkeypatch):
+    import uav_marl.learn.imitation as imitation
+
+    monkeypatch.setattr(imitation, "point_configs", lambda config: [("a", config.replace(n_uavs=2)),
+                                                                     ("b", config.replace(width=10, n_uavs=4))])
+    spec = RunSpec(algo="ippo", scenario="train", seed=1, out=str(tmp_path), timesteps=0, eval_episodes=1,
+                   final_eval_episodes=1, params=dict(TINY, teacher="greedy", bc_episodes=2, bc_point_episodes=1,
+                                                      bc_epochs=1),
+                   overrides=dict(width=9, height=7, n_uavs=3, n_targets=3, max_steps=8))
+    train(spec, progress=False)
+    record = json.loads((tmp_path / "train__ippo__1" / "imitation.json").read_text())
+    assert list(record["settings"]) == ["train", "a", "b"] and record["clone"]["episodes"] == 2 * 3 + 2 + 4
+    seeds = demo_seeds(1, 4)  # the training scenario's two, then one per point
+    assert record["demo_seeds"] == [seeds[0], seeds[3]] and record["settings"]["b"]["seeds"] == [seeds[3]] * 2
+    assert not (tmp_path / "train__ippo__1" / ".demonstrations").exists()
+
+
 def test_bad_imitation_parameters_are_named():
     with pytest.raises(ValueError, match="teacher must be a heuristic"):
         TrainParams(teacher="mappo")
@@ -255,6 +305,10 @@ def test_bad_imitation_parameters_are_named():
         TrainParams(distill_coef=0.5)
     with pytest.raises(ValueError, match="bc_episodes"):
         TrainParams(teacher="aco", bc_episodes=0)
+    with pytest.raises(ValueError, match="bc_point_episodes > 0 needs a teacher"):
+        TrainParams(bc_point_episodes=2)
+    with pytest.raises(ValueError, match="bc_point_episodes must be >= 0"):
+        TrainParams(teacher="aco", bc_point_episodes=-1)
     with pytest.raises(ValueError, match="dagger_until needs the distillation"):
         TrainParams(teacher="aco", dagger_until=1000)  # distill_coef 0: nothing would move the actor
     with pytest.raises(ValueError, match="dagger_until must be >= 0"):

@@ -71,7 +71,8 @@ def params_tag(params: dict[str, Any] | None) -> str:
 IMITATION_DEFAULTS = {"teacher": None, "bc_episodes": 160, "bc_epochs": 8, "bc_batch_size": 512,
                       "bc_learning_rate": 1e-3, "critic_warmup": 0, "distill_coef": 0.0, "distill_until": 200_000,
                       "distill_epochs": 1}
-LATER_DEFAULTS = {"distill_floor": 0.0, "dagger_until": 0, "improve_episodes": 0, "improve_w": 0.6, "improve_tau": 0.2,
+LATER_DEFAULTS = {"bc_point_episodes": 0, "distill_floor": 0.0, "dagger_until": 0, "improve_episodes": 0,
+                  "improve_w": 0.6, "improve_tau": 0.2,
                   "improve_horizon": 10, "improve_futures": 2, "improve_every": 4, "improve_epochs": 8}
 
 

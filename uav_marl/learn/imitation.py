@@ -90,13 +90,21 @@ def demonstration_bytes(config: ScenarioConfig, episodes: int) -> float:
     return float(episodes) * config.max_steps * config.n_uavs * per_step
 
 
-def check_demonstrations(config: ScenarioConfig, episodes: int, folder: Path | None = None) -> None:
+def check_demonstrations(config: ScenarioConfig, episodes: int, folder: Path | None = None,
+                         point_episodes: int = 0) -> None:
     """Refuse demonstrations that cannot be held: in memory (``folder=None``, the memory budget) or
-    on the disk of ``folder`` (its free space), naming ``bc_episodes``."""
+    on the disk of ``folder`` (its free space), naming ``bc_episodes`` (and ``bc_point_episodes``:
+    that many more of each of Fig. 7's points, ``point_configs``; with ``folder`` the points are
+    written twice for a while, as they are collected and in the mixed set)."""
     nbytes = demonstration_bytes(config, episodes)
     what = f"{episodes:,} demonstration episodes of {config.max_steps} steps x {config.n_uavs} UAVs"
+    field_name = "bc_episodes"
+    if point_episodes:
+        nbytes = 2 * (nbytes + sum(demonstration_bytes(c, point_episodes) for _, c in point_configs(config)))
+        what += f" and {point_episodes:,} of each of Fig. 7's points"
+        field_name = "bc_episodes / bc_point_episodes"
     if folder is None:
-        check_fits(nbytes, "bc_episodes", f"{what} kept in memory")
+        check_fits(nbytes, field_name, f"{what} kept in memory")
         return
     import shutil
 
@@ -105,8 +113,80 @@ def check_demonstrations(config: ScenarioConfig, episodes: int, folder: Path | N
         probe = probe.parent
     free = shutil.disk_usage(probe).free
     if nbytes > 0.9 * free:
-        raise ValueError(f"bc_episodes: {what} need about {gib(nbytes)} on disk, more than the {gib(free)} free "
+        raise ValueError(f"{field_name}: {what} need about {gib(nbytes)} on disk, more than the {gib(free)} free "
                          f"under {probe}")
+
+
+def point_configs(config: ScenarioConfig) -> list[tuple[str, ScenarioConfig]]:
+    """Fig. 7's twelve points (``bench.harness.PAPER_SCALES`` x ``PAPER_UAVS``), named ``"30x30/6"``,
+    observed as ``config`` observes (its ``OBSERVATION_FIELDS``; the rest is the point's scenario)."""
+    from uav_marl.bench.harness import PAPER_SCALES, PAPER_UAVS
+    from uav_marl.sim.config import OBSERVATION_FIELDS, SCENARIOS
+
+    observe = {name: getattr(config, name) for name in OBSERVATION_FIELDS}
+    return [(f"{s}/{n}", SCENARIOS[s].replace(n_uavs=n, **observe)) for s in PAPER_SCALES for n in PAPER_UAVS]
+
+
+def uav_episodes(demos: Demonstrations) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``demos``' observations, masks and actions as UAV episodes: ``(E, T, n, ...)`` to
+    ``(E n, T, 1, ...)``, episode-major (each UAV's whole episode in turn)."""
+    e, t, n = demos.actions.shape
+    return tuple(np.swapaxes(x, 1, 2).reshape(e * n, t, 1, *x.shape[3:])
+                 for x in (demos.observations, demos.masks, demos.actions))
+
+
+def mixed_demonstrations(teacher: str, settings: Sequence[tuple[str, ScenarioConfig]], counts: Sequence[int],
+                         seeds: Sequence[int], shuffle_seed: int, progress: bool = False,
+                         folder: Path | None = None) -> tuple[Demonstrations, dict[str, dict]]:
+    """The ``teacher`` on ``counts[j]`` episodes of each ``settings[j]`` (``(name, config)``; the
+    seeds in turn from ``seeds``), as one set of UAV episodes (``uav_episodes``) whose order is
+    shuffled by ``shuffle_seed`` (the j-th UAV episode of the concatenation is put where that
+    permutation names it, so ``clone``'s held-out tenth mixes the settings). The settings may differ
+    in their UAV counts and grids, not in their windows or episode lengths. With ``folder`` the arrays
+    are memory-mapped files there (one setting's episodes at a time are also written there while they
+    are collected). Returns the set and, per setting, the teacher's rates, episodes and seeds."""
+    c0 = settings[0][1]
+    if len(settings) != len(counts) or min(counts, default=0) < 1:
+        raise ValueError("mixed_demonstrations: one episode count >= 1 per setting")
+    if sum(counts) > len(seeds):
+        raise ValueError(f"mixed_demonstrations: {sum(counts)} episodes need as many seeds, got {len(seeds)}")
+    shape = (observation_channels(c0), c0.obs_size, c0.max_steps)
+    for name, c in settings:
+        if (observation_channels(c), c.obs_size, c.max_steps) != shape:
+            raise ValueError(f"mixed_demonstrations: setting {name} has other windows or episode length than "
+                             f"{settings[0][0]} (channels, obs_size, max_steps {shape})")
+    started = time.perf_counter()
+    total = sum(k * c.n_uavs for (_, c), k in zip(settings, counts))
+    place = np.argsort(np.random.default_rng(int(shuffle_seed)).permutation(total))
+    lead = (total, c0.max_steps, 1)
+    shapes = {"observations": ((*lead, shape[0], c0.obs_size, c0.obs_size), np.float32),
+              "masks": ((*lead, 9), np.int8), "actions": (lead, np.int64)}
+    if folder is None:
+        arrays = {k: np.empty(s, dtype) for k, (s, dtype) in shapes.items()}
+    else:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        arrays = {k: np.lib.format.open_memmap(Path(folder) / f"{k}.npy", mode="w+", dtype=dtype, shape=s)
+                  for k, (s, dtype) in shapes.items()}
+    record, first, row = {}, 0, 0
+    for (name, c), k in zip(settings, counts):
+        part = None if folder is None else Path(folder) / "part"
+        demos = collect_demonstrations(teacher, c, seeds[first : first + k], progress=progress, folder=part)
+        record[name] = {**demos.summary(), "episodes": k, "seeds": [int(seeds[first]), int(seeds[first + k - 1])]}
+        where = place[row : row + k * c.n_uavs]
+        for key, x in zip(("observations", "masks", "actions"), uav_episodes(demos)):
+            arrays[key][where] = x
+        first, row = first + k, row + k * c.n_uavs
+        del demos
+        if part is not None:
+            import shutil
+
+            shutil.rmtree(part, ignore_errors=True)
+    if folder is not None:
+        for a in arrays.values():
+            a.flush()
+    mixed = Demonstrations(teacher, list(range(total)), arrays["observations"], arrays["masks"], arrays["actions"],
+                           seconds=time.perf_counter() - started)
+    return mixed, record
 
 
 def collect_demonstrations(teacher: str, config: ScenarioConfig, seeds: Sequence[int],

@@ -55,6 +55,10 @@ class TrainParams:
             reinforcement learning the policy is cloned on its demonstrations; ``None`` = no
             imitation (the paper's training).
         bc_episodes: demonstration episodes of the teacher (training scenario, own seeds).
+        bc_point_episodes: beyond the paper; demonstration episodes of each of Fig. 7's twelve points
+            too (``imitation.point_configs``: their scenarios, observed as the run observes; the
+            seeds after the training scenario's), all cloned as one set of UAV episodes
+            (``imitation.mixed_demonstrations``). 0: the training scenario's only.
         bc_epochs: behaviour-cloning passes over the demonstrations.
         bc_batch_size: behaviour-cloning minibatch, in agent transitions (recurrent policies: whole
             UAV episodes adding up to about as many).
@@ -106,6 +110,7 @@ class TrainParams:
     normalize_reward: bool = True
     teacher: str | None = None
     bc_episodes: int = 160
+    bc_point_episodes: int = 0
     bc_epochs: int = 8
     bc_batch_size: int = 512
     bc_learning_rate: float = 1e-3
@@ -166,6 +171,10 @@ class TrainParams:
             if self.dagger_until > self.distill_until and self.distill_floor == 0:
                 raise ValueError(f"train parameter dagger_until = {self.dagger_until!r} is past distill_until = "
                                  f"{self.distill_until!r} with distill_floor 0: nothing would move the actor there")
+        if self.bc_point_episodes < 0:
+            raise ValueError(f"train parameter bc_point_episodes must be >= 0, got {self.bc_point_episodes!r}")
+        if self.bc_point_episodes and self.teacher is None:
+            raise ValueError("train parameter bc_point_episodes > 0 needs a teacher")
         for name in ("improve_episodes", "improve_w"):
             if getattr(self, name) < 0:
                 raise ValueError(f"train parameter {name} must be >= 0, got {getattr(self, name)!r}")

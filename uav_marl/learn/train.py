@@ -95,7 +95,7 @@ def check_training_size(algo: str, config: ScenarioConfig, params: TrainParams, 
     if p.teacher is not None and demonstrations:
         from uav_marl.learn.imitation import check_demonstrations
 
-        check_demonstrations(c, p.bc_episodes, folder=run_folder)
+        check_demonstrations(c, p.bc_episodes, folder=run_folder, point_episodes=p.bc_point_episodes)
     filtered = c.belief_filter != "none"
     check_world(c.n_uavs, c.width, c.height, filtered, copies=p.n_envs, copies_field="TrainParams.n_envs")
     space = training_observation_space(c, spec.centralised, p.distills)
@@ -569,16 +569,24 @@ def warm_start(model, spec: RunSpec, config: ScenarioConfig, params: TrainParams
     ``params.teacher`` (``uav_marl.learn.imitation``); returns what ``imitation.json`` records."""
     import shutil
 
-    from uav_marl.learn.imitation import clone, collect_demonstrations, demo_seeds
+    from uav_marl.learn.imitation import clone, collect_demonstrations, demo_seeds, mixed_demonstrations, point_configs
 
-    seeds = demo_seeds(spec.seed, params.bc_episodes)
+    points = point_configs(config) if params.bc_point_episodes else []
+    seeds = demo_seeds(spec.seed, params.bc_episodes + params.bc_point_episodes * len(points))
     folder = spec.directory / DEMOS_FOLDER  # streamed to disk, deleted once cloned (the clone is checkpoint 0)
     try:
-        demos = collect_demonstrations(params.teacher, config, seeds, progress=progress, folder=folder)
+        if points:  # the training scenario's first, then each point's, in Fig. 7's order
+            counts = [params.bc_episodes] + [params.bc_point_episodes] * len(points)
+            demos, settings = mixed_demonstrations(params.teacher, [("train", config), *points], counts, seeds,
+                                                   shuffle_seed=spec.seed, progress=progress, folder=folder)
+            on_demos = {"teacher_on_demos": settings["train"], "settings": settings}
+        else:
+            demos = collect_demonstrations(params.teacher, config, seeds, progress=progress, folder=folder)
+            on_demos = {"teacher_on_demos": demos.summary()}
         stats = clone(model.policy, demos, params.bc_epochs, params.bc_batch_size, params.bc_learning_rate,
                       seed=spec.seed, progress=progress)
         record = {"teacher": params.teacher, "demo_seeds": [seeds[0], seeds[-1]], "demo_seconds": demos.seconds,
-                  "teacher_on_demos": demos.summary(), "clone": stats}
+                  **on_demos, "clone": stats}
         del demos  # the memory maps, before their files go
     finally:
         shutil.rmtree(folder, ignore_errors=True)
