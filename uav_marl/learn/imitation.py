@@ -32,6 +32,7 @@ safeguards that let reinforcement learning improve on the clone instead of forge
 
 from __future__ import annotations
 
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -106,8 +107,6 @@ def check_demonstrations(config: ScenarioConfig, episodes: int, folder: Path | N
     if folder is None:
         check_fits(nbytes, field_name, f"{what} kept in memory")
         return
-    import shutil
-
     probe = Path(folder)
     while not probe.exists():
         probe = probe.parent
@@ -158,15 +157,7 @@ def mixed_demonstrations(teacher: str, settings: Sequence[tuple[str, ScenarioCon
     started = time.perf_counter()
     total = sum(k * c.n_uavs for (_, c), k in zip(settings, counts))
     place = np.argsort(np.random.default_rng(int(shuffle_seed)).permutation(total))
-    lead = (total, c0.max_steps, 1)
-    shapes = {"observations": ((*lead, shape[0], c0.obs_size, c0.obs_size), np.float32),
-              "masks": ((*lead, 9), np.int8), "actions": (lead, np.int64)}
-    if folder is None:
-        arrays = {k: np.empty(s, dtype) for k, (s, dtype) in shapes.items()}
-    else:
-        Path(folder).mkdir(parents=True, exist_ok=True)
-        arrays = {k: np.lib.format.open_memmap(Path(folder) / f"{k}.npy", mode="w+", dtype=dtype, shape=s)
-                  for k, (s, dtype) in shapes.items()}
+    arrays = _demonstration_arrays((total, c0.max_steps, 1), c0, folder)
     record, first, row = {}, 0, 0
     for (name, c), k in zip(settings, counts):
         part = None if folder is None else Path(folder) / "part"
@@ -178,8 +169,6 @@ def mixed_demonstrations(teacher: str, settings: Sequence[tuple[str, ScenarioCon
         first, row = first + k, row + k * c.n_uavs
         del demos
         if part is not None:
-            import shutil
-
             shutil.rmtree(part, ignore_errors=True)
     if folder is not None:
         for a in arrays.values():
@@ -187,6 +176,18 @@ def mixed_demonstrations(teacher: str, settings: Sequence[tuple[str, ScenarioCon
     mixed = Demonstrations(teacher, list(range(total)), arrays["observations"], arrays["masks"], arrays["actions"],
                            seconds=time.perf_counter() - started)
     return mixed, record
+
+
+def _demonstration_arrays(lead: tuple[int, int, int], config: ScenarioConfig, folder: Path | None) -> dict:
+    """Empty ``observations``, ``masks`` and ``actions`` of ``lead = (episodes, steps, UAVs)`` with
+    ``config``'s windows: in memory, or (``folder``) ``.npy`` files there, memory-mapped."""
+    shapes = {"observations": ((*lead, observation_channels(config), config.obs_size, config.obs_size), np.float32),
+              "masks": ((*lead, 9), np.int8), "actions": (lead, np.int64)}
+    if folder is None:
+        return {k: np.empty(shape, dtype) for k, (shape, dtype) in shapes.items()}
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    return {k: np.lib.format.open_memmap(Path(folder) / f"{k}.npy", mode="w+", dtype=dtype, shape=shape)
+            for k, (shape, dtype) in shapes.items()}
 
 
 def collect_demonstrations(teacher: str, config: ScenarioConfig, seeds: Sequence[int],
@@ -210,15 +211,7 @@ def collect_demonstrations(teacher: str, config: ScenarioConfig, seeds: Sequence
     started = time.perf_counter()
     seeds = [int(s) for s in seeds]
     c = config
-    lead = (len(seeds), c.max_steps, c.n_uavs)
-    shapes = {"observations": ((*lead, observation_channels(c), c.obs_size, c.obs_size), np.float32),
-              "masks": ((*lead, 9), np.int8), "actions": (lead, np.int64)}
-    if folder is None:
-        arrays = {k: np.empty(shape, dtype) for k, (shape, dtype) in shapes.items()}
-    else:
-        Path(folder).mkdir(parents=True, exist_ok=True)
-        arrays = {k: np.lib.format.open_memmap(Path(folder) / f"{k}.npy", mode="w+", dtype=dtype, shape=shape)
-                  for k, (shape, dtype) in shapes.items()}
+    arrays = _demonstration_arrays((len(seeds), c.max_steps, c.n_uavs), c, folder)
     rows = []
     for first in tqdm(range(0, len(seeds), batch), desc=f"demonstrations ({teacher})", unit="batch",
                       disable=not progress):
