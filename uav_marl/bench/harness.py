@@ -65,15 +65,15 @@ def params_tag(params: dict[str, Any] | None) -> str:
 
 #: ``TrainParams`` fields added after models were shipped, at the values that train as before: a
 #: model's params tag leaves them out at those values, so a model trained now pools with the shipped
-#: seeds of its configuration. The imitation fields count only without a teacher; ``distill_floor``,
-#: ``dagger_until`` and the ``improve_*`` fields always (``tests/test_evaluation.py`` checks these
-#: are ``TrainParams``' defaults).
+#: seeds of its configuration. The imitation fields count only without a teacher; ``bc_point_episodes``,
+#: ``distill_floor``, ``dagger_until`` and the ``improve_*`` fields always (``tests/test_evaluation.py``
+#: checks these are ``TrainParams``' defaults).
 IMITATION_DEFAULTS = {"teacher": None, "bc_episodes": 160, "bc_epochs": 8, "bc_batch_size": 512,
                       "bc_learning_rate": 1e-3, "critic_warmup": 0, "distill_coef": 0.0, "distill_until": 200_000,
                       "distill_epochs": 1}
 LATER_DEFAULTS = {"bc_point_episodes": 0, "distill_floor": 0.0, "dagger_until": 0, "improve_episodes": 0,
-                  "improve_w": 0.6, "improve_tau": 0.2,
-                  "improve_horizon": 10, "improve_futures": 2, "improve_every": 4, "improve_epochs": 8}
+                  "improve_w": 0.6, "improve_tau": 0.2, "improve_horizon": 10, "improve_futures": 2, "improve_every": 4,
+                  "improve_epochs": 8}
 
 
 def tagged_params(params: dict[str, Any]) -> dict[str, Any]:
