@@ -1,6 +1,6 @@
 """What the repository keeps: no pickle (every tracked ``.pt`` loads with ``weights_only=True``, no
-SB3 zip, no normaliser ``.pkl``) and tracked files under 80 MiB, so that a layout change cannot break
-a committed result and a clone stays small."""
+SB3 zip, no normaliser ``.pkl``), the pilots' episode rows as gzipped CSV, and tracked files under
+80 MiB, so that a layout change cannot break a committed result and a clone stays small."""
 
 import shutil
 import subprocess
@@ -36,3 +36,20 @@ def test_every_tracked_tensor_file_loads_without_unpickling_objects():
 def test_tracked_files_fit_the_budget():
     total = sum(p.stat().st_size for p in tracked())
     assert total < BUDGET_BYTES, f"tracked files hold {total / 2**20:.1f} MiB, over the 80 MiB budget"
+
+
+EPISODE_COLUMNS = {"method", "run", "seed", "observation_rate", "exploration_rate"}
+
+
+def test_pilot_episode_rows_are_gzipped_tables_that_pandas_reads():
+    import pandas as pd
+
+    files = tracked()
+    plain = [p.relative_to(ROOT) for p in files if p.suffix == ".csv" and "pilots" in p.parts
+             and EPISODE_COLUMNS <= set(p.open().readline().strip().split(","))]
+    assert not plain, f"pilot episode rows are committed gzipped (gzip -9n FILE): {plain[:5]}"
+    packed = [p for p in files if p.name.endswith(".csv.gz")]
+    assert packed, "the pilots' episode rows are .csv.gz files"
+    for path in packed:
+        rows = pd.read_csv(path)
+        assert len(rows) and EPISODE_COLUMNS <= set(rows.columns), path.relative_to(ROOT)

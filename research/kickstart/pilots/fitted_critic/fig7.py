@@ -1,5 +1,5 @@
 """Fig. 7's twelve points for ``pilot-fpi`` against the heuristics and its start, on the same seeds
-(``40000 + k``): this pilot's ``fig7/episodes.csv`` with the kickstart benchmark's rows of the
+(``40000 + k``): this pilot's ``fig7/episodes.csv.gz`` with the kickstart benchmark's rows of the
 heuristics and of ``mappo-dagger-aco`` (``../../fig7/episodes.csv``; every method there is
 deterministic per seed, so the rows are what a joint run writes), both read relative to the pilot's
 data folder ``results/kickstart/pilots/fitted_critic`` whatever the working directory:
@@ -20,7 +20,7 @@ RATES = ["observation_rate", "exploration_rate"]
 def main() -> None:
     argparse.ArgumentParser(description="Fig. 7's twelve points for pilot-fpi against the heuristics and its start, "
                                         "on the same seeds (40000 + k).").parse_args()
-    mine = pd.read_csv(HERE / "fig7" / "episodes.csv")
+    mine = pd.read_csv(HERE / "fig7" / "episodes.csv.gz")
     theirs = pd.read_csv(HERE.parents[1] / "fig7" / "episodes.csv")
     theirs = theirs[theirs.method.isin(["acmommt", "aco", "greedy", "lawnmower", "random", "mappo-dagger-aco"])]
     summary = summarize(pd.concat([mine, theirs]), RATES)

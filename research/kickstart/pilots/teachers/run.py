@@ -1,7 +1,8 @@
 """Teacher variants on the validation seeds (10000 + k, 100 episodes, training scenario): does any
 parameter set of the two heuristics lie beyond both defaults (A-CMOMMT's observation rate and
 ACO's exploration rate on the same seeds)? ``uav-marl evaluate`` writes one row per episode to
-episodes.csv (appended: a rerun resumes); summary.csv has the means, standard errors and verdicts
+episodes.csv (appended: a rerun resumes; the committed rows are episodes.csv.gz, which a rerun resumes
+from once gunzipped); summary.csv has the means, standard errors and verdicts
 (both in the pilot's data folder ``results/kickstart/pilots/teachers``, from any working directory).
 
     python research/kickstart/pilots/teachers/run.py
