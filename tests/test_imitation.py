@@ -80,6 +80,9 @@ def test_point_configs_are_fig7s_points_observed_as_the_run():
     assert [name for name, _ in points][:5] == ["20x20/4", "20x20/6", "20x20/8", "20x20/10", "30x30/4"]
     assert len(points) == 12 and points[-1][1].width == 40 and points[-1][1].n_uavs == 10
     assert all(c.obs_filter and c.obs_clock and c.belief_filter == "local" for _, c in points)
+    assert all(c.max_steps == 200 for _, c in points)  # the paper's episode length, as the run's
+    assert all(c.max_steps == 10 and c.n_targets == s.n_targets for (_, c), (_, s) in
+               zip(point_configs(run.replace(max_steps=10)), points))  # a quick run's, the rest the point's
 
 
 def test_demo_seeds_are_disjoint_from_evaluation_seeds():

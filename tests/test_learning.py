@@ -187,6 +187,8 @@ def test_each_algorithm_trains_saves_loads_predicts(algo, tmp_path):
     params = {**TINY, "improve_episodes": 2} if improves else dict(TINY)
     if registry.get(algo).defaults.get("teacher"):  # a few demonstrations are enough to exercise the cloning
         params["bc_episodes"] = 16
+    if registry.get(algo).defaults.get("bc_point_episodes"):  # and one at each of Fig. 7's points
+        params["bc_point_episodes"] = 1
     steps = 40
     spec = RunSpec(algo, "train", seed=1, timesteps=steps, out=str(tmp_path), params=params,
                    eval_every=20, eval_episodes=1, final_eval_episodes=1, checkpoint_every=20,

@@ -118,12 +118,14 @@ def check_demonstrations(config: ScenarioConfig, episodes: int, folder: Path | N
 
 def point_configs(config: ScenarioConfig) -> list[tuple[str, ScenarioConfig]]:
     """Fig. 7's twelve points (``bench.harness.PAPER_SCALES`` x ``PAPER_UAVS``), named ``"30x30/6"``,
-    observed as ``config`` observes (its ``OBSERVATION_FIELDS``; the rest is the point's scenario)."""
+    observed as ``config`` observes (its ``OBSERVATION_FIELDS``) over as many steps (its
+    ``max_steps``: the paper's 200 for every scenario, shorter in a quick run); the rest is the
+    point's scenario."""
     from uav_marl.bench.harness import PAPER_SCALES, PAPER_UAVS
     from uav_marl.sim.config import OBSERVATION_FIELDS, SCENARIOS
 
-    observe = {name: getattr(config, name) for name in OBSERVATION_FIELDS}
-    return [(f"{s}/{n}", SCENARIOS[s].replace(n_uavs=n, **observe)) for s in PAPER_SCALES for n in PAPER_UAVS]
+    same = {name: getattr(config, name) for name in (*OBSERVATION_FIELDS, "max_steps")}
+    return [(f"{s}/{n}", SCENARIOS[s].replace(n_uavs=n, **same)) for s in PAPER_SCALES for n in PAPER_UAVS]
 
 
 def uav_episodes(demos: Demonstrations) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

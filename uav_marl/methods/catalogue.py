@@ -242,17 +242,22 @@ register("mappo-fpi-planner-claims", variant_of="mappo-bc-planner-claims", defau
 # imitation does not use it (two DAgger seeds, 0.737 / 0.946); the fitted-critic step then buys +0.005
 # exploration at both (0.734 / 0.951 against planner-filter's 0.737 / 0.949); PPO at w_explore 100 trades
 # observation for exploration (-0.006 / +0.005), the other way round from PPO without the summary.
+# Registered with the demonstrations of Fig. 7's twelve points too (``bc_point_episodes`` 20 beside the
+# 640 of the training scenario, as the mixed-clone pilot) and, for the fitted-critic step, the pilots'
+# 80 labelled episodes: the configuration of the three seeds in ``results/ceiling/pilots/mixed-summary/``.
+# The pilots in ``pilots/summary/`` ran without the points' demonstrations (their params files say so).
 SUMMARY_OBSERVATION = {**CLAIMS_OBSERVATION, "obs_summary": True}
 register("mappo-dagger-planner-claims-summary", variant_of="mappo-dagger-planner-claims",
-         overrides=SUMMARY_OBSERVATION,
+         defaults={"bc_point_episodes": 20}, overrides=SUMMARY_OBSERVATION,
          description="mappo-dagger-planner-claims also reading the coarse summary of its filtered belief and "
-                     "search status beyond the window (beyond the paper)")
+                     "search status beyond the window, cloned on demonstrations of Fig. 7's points too "
+                     "(beyond the paper)")
 register("mappo-dagger-kick-planner-claims-summary", variant_of="mappo-dagger-kick-planner-claims",
          overrides=SUMMARY_OBSERVATION,
          description="mappo-dagger-kick-planner-claims also reading the coarse summary beyond the window "
                      "(beyond the paper)")
 register("mappo-fpi-planner-claims-summary", variant_of="mappo-dagger-planner-claims-summary",
-         defaults={"improve_episodes": 400}, cost=5.0,
+         defaults={"improve_episodes": 80}, cost=5.0,
          description="mappo-dagger-planner-claims-summary, then one soft policy-iteration step on a critic "
                      "fitted on branched worlds, reading the summary too (beyond the paper)")
 # Then the fitted-critic step; a one-seed pilot of 80 labelled episodes: +0.005 exploration for -0.005
