@@ -238,10 +238,12 @@ register("mappo-fpi-planner-claims", variant_of="mappo-bc-planner-claims", defau
 # The same three with the coarse summary beyond the window (``obs_summary``: block means of the UAV's
 # whole filtered belief and E / t), which the policy and the fitted critic (a copy of its extractor)
 # read: on the paper's maps a critic reading it tripled the fitted-critic step's exploration gain
-# (README, "A critic of each UAV's own action"). Pilots (``results/ceiling/README.md``), not shipped:
-# imitation does not use it (two DAgger seeds, 0.737 / 0.946); the fitted-critic step then buys +0.005
-# exploration at both (0.734 / 0.951 against planner-filter's 0.737 / 0.949); PPO at w_explore 100 trades
-# observation for exploration (-0.006 / +0.005), the other way round from PPO without the summary.
+# (README, "A critic of each UAV's own action"). Pilots without the points' demonstrations
+# (``results/ceiling/README.md``): imitation does not use it (two DAgger seeds, 0.737 / 0.946); the
+# fitted-critic step then buys +0.005 exploration at both (0.734 / 0.951 against planner-filter's 0.737 /
+# 0.949); PPO at w_explore 100 trades observation for exploration (-0.006 / +0.005), the other way round
+# from PPO without the summary. As registered (three seeds): DAgger 0.739 / 0.946, then the fitted-critic
+# step 0.737 / 0.951, level with planner-filter; its seed 0 is shipped (5.7 MB: the merged policy).
 # Registered with the demonstrations of Fig. 7's twelve points too (``bc_point_episodes`` 20 beside the
 # 640 of the training scenario, as the mixed-clone pilot) and, for the fitted-critic step, the pilots'
 # 80 labelled episodes: the configuration of the three seeds in ``results/ceiling/pilots/mixed-summary/``.
