@@ -44,9 +44,13 @@ EPISODE_COLUMNS = {"method", "run", "seed", "observation_rate", "exploration_rat
 def test_pilot_episode_rows_are_gzipped_tables_that_pandas_reads():
     import pandas as pd
 
+    def header(path: Path) -> set[str]:
+        with path.open() as f:
+            return set(f.readline().strip().split(","))
+
     files = tracked()
     plain = [p.relative_to(ROOT) for p in files if p.suffix == ".csv" and "pilots" in p.parts
-             and EPISODE_COLUMNS <= set(p.open().readline().strip().split(","))]
+             and EPISODE_COLUMNS <= header(p)]
     assert not plain, f"pilot episode rows are committed gzipped (gzip -9n FILE): {plain[:5]}"
     packed = [p for p in files if p.name.endswith(".csv.gz")]
     assert packed, "the pilots' episode rows are .csv.gz files"
