@@ -243,7 +243,8 @@ register("mappo-fpi-planner-claims", variant_of="mappo-bc-planner-claims", defau
 # fitted-critic step then buys +0.005 exploration at both (0.734 / 0.951 against planner-filter's 0.737 /
 # 0.949); PPO at w_explore 100 trades observation for exploration (-0.006 / +0.005), the other way round
 # from PPO without the summary. As registered (three seeds): DAgger 0.739 / 0.946, then the fitted-critic
-# step 0.737 / 0.951, level with planner-filter; its seed 0 is shipped (5.7 MB: the merged policy).
+# step 0.737 / 0.951, level with planner-filter. DAgger's three seeds are shipped; the improved ones are
+# not (5.7 MB each: the merged policy of twice the width).
 # Registered with the demonstrations of Fig. 7's twelve points too (``bc_point_episodes`` 20 beside the
 # 640 of the training scenario, as the mixed-clone pilot) and, for the fitted-critic step, the pilots'
 # 80 labelled episodes: the configuration of the three seeds in ``results/ceiling/pilots/mixed-summary/``.
