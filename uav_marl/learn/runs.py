@@ -56,7 +56,7 @@ class TrainParams:
             imitation (the paper's training).
         bc_episodes: demonstration episodes of the teacher (training scenario, own seeds).
         bc_point_episodes: beyond the paper; demonstration episodes of each of Fig. 7's twelve points
-            too (``imitation.point_configs``: their scenarios, observed as the run observes; the
+            too (``imitation.point_configs``: their scenarios, observed as the run observes and as long; the
             seeds after the training scenario's), all cloned as one set of UAV episodes
             (``imitation.mixed_demonstrations``). 0: the training scenario's only.
         bc_epochs: behaviour-cloning passes over the demonstrations.

@@ -577,9 +577,9 @@ def warm_start(model, spec: RunSpec, config: ScenarioConfig, params: TrainParams
     try:
         if points:  # the training scenario's first, then each point's, in Fig. 7's order
             counts = [params.bc_episodes] + [params.bc_point_episodes] * len(points)
-            demos, settings = mixed_demonstrations(params.teacher, [("train", config), *points], counts, seeds,
+            demos, settings = mixed_demonstrations(params.teacher, [(spec.scenario, config), *points], counts, seeds,
                                                    shuffle_seed=spec.seed, progress=progress, folder=folder)
-            on_demos = {"teacher_on_demos": settings["train"], "settings": settings}
+            on_demos = {"teacher_on_demos": settings[spec.scenario], "settings": settings}
         else:
             demos = collect_demonstrations(params.teacher, config, seeds, progress=progress, folder=folder)
             on_demos = {"teacher_on_demos": demos.summary()}
